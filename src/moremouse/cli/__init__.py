@@ -1,0 +1,1 @@
+"""Console entry points (Hydra mains). Each finds the packaged config tree ``moremouse.configs``."""

@@ -1,0 +1,215 @@
+"""Component registry: one namespace per component kind, short keys, plug-ins via entry points.
+
+Built-in components register themselves when their sub-package is imported; ``find`` imports the
+built-in sub-packages and the ``moremouse.plugins`` entry points on first use, so configs can name
+any component by key without importing code.
+
+Example::
+
+    @register("body", "procedural")
+    class ProceduralMouse(BodyModel): ...
+
+    body = build("body", "procedural", num_vertices=8000)
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional
+
+log = logging.getLogger(__name__)
+
+#: Every kind of swappable component. A key is unique within its kind.
+KINDS = (
+    "body",  # articulated body models (mammal, procedural, google)
+    "pose_prior",  # pose sequence generators
+    "rig",  # camera rigs (sphere, eval4, dannce)
+    "renderer",  # mesh / gaussian renderers
+    "scene_source",  # what the dense-view dataset renders (mesh body, avatar)
+    "dataset",  # datasets / data modules
+    "encoder",  # image encoders (dinov2, vit_tiny)
+    "triplane_decoder",  # image tokens -> triplane
+    "field",  # triplane -> density / features (multi-head MLP)
+    "volume_renderer",  # NeRF / DMTet
+    "loss",  # reconstruction loss terms
+    "embedding_loss",  # geodesic embedding objectives
+    "metric",  # evaluation metrics
+    "baseline",  # reconstruction methods compared in evaluation
+    "system",  # LightningModules
+)
+
+#: Sub-packages whose import registers the built-in components.
+BUILTIN_PACKAGES = (
+    "moremouse.body",
+    "moremouse.cameras",
+    "moremouse.render",
+    "moremouse.embedding",
+    "moremouse.capture",
+    "moremouse.data",
+    "moremouse.models",
+    "moremouse.losses",
+    "moremouse.metrics",
+    "moremouse.baselines",
+    "moremouse.avatar",
+    "moremouse.systems",
+)
+
+ENTRY_POINT_GROUP = "moremouse.plugins"
+
+
+class RegistryError(KeyError):
+    """Unknown kind, unknown key or duplicate key."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+@dataclass
+class Entry:
+    name: str
+    obj: Any
+    origin: str  # "builtin" or the distribution name of the plug-in
+
+
+@dataclass
+class PluginFailure:
+    name: str
+    error: str
+
+
+class Registry:
+    def __init__(self) -> None:
+        self._entries: Dict[str, Dict[str, Entry]] = {k: {} for k in KINDS}
+        self._origin_stack: List[str] = []
+        self._loaded = False
+        self._loading = False
+        self.plugin_failures: List[PluginFailure] = []
+
+    # -- registration -------------------------------------------------------------------------
+    def _check_kind(self, kind: str) -> None:
+        if kind not in self._entries:
+            raise RegistryError(f"unknown component kind {kind!r}; kinds: {', '.join(KINDS)}")
+
+    def add(self, kind: str, name: str, obj: Any) -> Any:
+        self._check_kind(kind)
+        if not name or not isinstance(name, str):
+            raise RegistryError(f"component name must be a non-empty string, got {name!r}")
+        table = self._entries[kind]
+        origin = self._origin_stack[-1] if self._origin_stack else _origin_of(obj)
+        if name in table:
+            old = table[name]
+            if old.obj is obj:  # re-import of the same module object
+                return obj
+            raise RegistryError(
+                f"duplicate {kind} key {name!r}: already registered by {old.origin} "
+                f"({_qualname(old.obj)}), now by {origin} ({_qualname(obj)})"
+            )
+        table[name] = Entry(name, obj, origin)
+        return obj
+
+    def register(self, kind: str, name: str) -> Callable[[Any], Any]:
+        def deco(obj: Any) -> Any:
+            return self.add(kind, name, obj)
+
+        return deco
+
+    # -- lookup -------------------------------------------------------------------------------
+    def find(self, kind: str, name: str) -> Any:
+        self._check_kind(kind)
+        self.load()
+        table = self._entries[kind]
+        if name not in table:
+            known = ", ".join(sorted(table)) or "(none)"
+            raise RegistryError(f"unknown {kind} {name!r}; known {kind} keys: {known}")
+        return table[name].obj
+
+    def build(self, kind: str, name: str, **kwargs: Any) -> Any:
+        return self.find(kind, name)(**kwargs)
+
+    def entries(self, kind: Optional[str] = None) -> Dict[str, Dict[str, Entry]]:
+        self.load()
+        if kind is not None:
+            self._check_kind(kind)
+            return {kind: dict(self._entries[kind])}
+        return {k: dict(v) for k, v in self._entries.items()}
+
+    def keys(self, kind: str) -> List[str]:
+        return sorted(self.entries(kind)[kind])
+
+    # -- loading ------------------------------------------------------------------------------
+    def load(self) -> None:
+        """Import the built-in packages and the plug-in entry points (once)."""
+        if self._loaded or self._loading:
+            return
+        self._loading = True
+        try:
+            for pkg in BUILTIN_PACKAGES:
+                try:
+                    importlib.import_module(pkg)
+                except ModuleNotFoundError as exc:
+                    if exc.name != pkg:  # a real missing dependency inside the package
+                        raise
+            self.load_plugins()
+            self._loaded = True
+        finally:
+            self._loading = False
+
+    def load_plugins(self) -> None:
+        from importlib.metadata import entry_points
+
+        eps = entry_points()
+        group = eps.select(group=ENTRY_POINT_GROUP) if hasattr(eps, "select") else eps.get(ENTRY_POINT_GROUP, [])
+        for ep in group:
+            dist = getattr(getattr(ep, "dist", None), "name", None) or ep.value.split(":")[0]
+            self._origin_stack.append(f"plugin:{dist}")
+            try:
+                hook = ep.load()
+                hook(self)
+            except Exception as exc:  # one broken plug-in must not take the rest down
+                msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                self.plugin_failures.append(PluginFailure(ep.name, msg))
+                log.warning("moremouse plugin %r (%s) failed to load: %s", ep.name, dist, msg)
+            finally:
+                self._origin_stack.pop()
+
+
+def _qualname(obj: Any) -> str:
+    return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', repr(obj))}"
+
+
+def _origin_of(obj: Any) -> str:
+    mod = getattr(obj, "__module__", "") or ""
+    return "builtin" if mod.startswith("moremouse.") or mod == "moremouse" else f"module:{mod.split('.')[0]}"
+
+
+#: The process-wide registry.
+REGISTRY = Registry()
+register = REGISTRY.register
+find = REGISTRY.find
+build = REGISTRY.build
+
+
+def build_from_cfg(kind: str, cfg: Any, **extra: Any) -> Any:
+    """Build a component from a config node ``{name: key, ...kwargs}``.
+
+    Only the registry key selects code: ``_target_`` or import paths are refused.
+    """
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    cfg = dict(cfg or {})
+    if "_target_" in cfg:
+        raise RegistryError(f"{kind} config may not use _target_ (configs name components by registry key)")
+    if "name" not in cfg:
+        raise RegistryError(f"{kind} config needs a 'name' key; known: {', '.join(REGISTRY.keys(kind))}")
+    name = cfg.pop("name")
+    cfg.update(extra)
+    return build(kind, name, **cfg)
+
+
+__all__ = ["KINDS", "REGISTRY", "Registry", "RegistryError", "register", "find", "build", "build_from_cfg"]
+

@@ -1,0 +1,1 @@
+"""Small shared helpers: asset lookup, atomic file writes, cache directories."""
