@@ -49,7 +49,8 @@ def read_dannce_mat(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras
         names = [str(np.asarray(c).reshape(-1)[0]) for c in camnames.reshape(-1)]
         entries = []
         for i, p in enumerate(params.reshape(-1)):
-            s = p[0, 0] if p.dtype == object else p
+            s = p.reshape(-1)[0] if isinstance(p, np.ndarray) and p.dtype.names is None else p
+            s = s.reshape(-1)[0] if isinstance(s, np.ndarray) else s
             entries.append({"name": names[i], "K": s["K"], "r": s["r"], "t": s["t"],
                             "RDistort": s["RDistort"], "TDistort": s["TDistort"]})
     except (KeyError, IndexError, ValueError) as exc:

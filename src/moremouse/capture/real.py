@@ -1,0 +1,128 @@
+"""Build a capture folder from the real markerless_mouse_1 frame-0 assets.
+
+Images: the six undistorted 640x569 tiles ``frame0_6views_640x569/view{k}_orig.png`` (view k =
+DANNCE ``Camera{k+1}``). Cameras: the DANNCE calibration (``cameras.json``) scaled to 640x569 with
+the distortion dropped, because the tiles are already undistorted (see the asset's SOURCE.md: a
+few px off, MAMMAL's exact undistorted intrinsics are not public). Vertices: the MAMMAL fit
+``mammal_fits_world_mm/mouse_frame0.obj`` (DANNCE world, mm). Masks are *fit-derived*: the fitted
+mesh rendered with the mesh renderer, not a segmentation of the pixels.
+
+    python -m moremouse.capture.real OUT_DIR [--assets DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Dict, Optional
+
+import numpy as np
+import torch
+
+from ..cameras import Cameras, read_dannce_json
+from ..utils.paths import asset
+from .layout import read_png
+from .writer import CaptureWriter
+
+MOUSE1 = "real/markerless_mouse_1"
+FRAME0 = f"{MOUSE1}/frame0_mammal"
+TILE_SIZE = (640, 569)
+
+
+def read_obj_mesh(path: os.PathLike) -> Dict[str, np.ndarray]:
+    """Vertices (V,3), faces (F,3) and, when present, uvs (T,2) / uv_faces (F,3) of a triangle OBJ,
+    with the file's own vertex order (no welding or splitting, unlike mesh libraries)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    v, vt, f, ft = [], [], [], []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("v "):
+                v.append(line.split()[1:4])
+            elif line.startswith("vt "):
+                vt.append(line.split()[1:3])
+            elif line.startswith("f "):
+                corners = [c.split("/") for c in line.split()[1:]]
+                if len(corners) != 3:
+                    raise ValueError(f"{path}: only triangle faces are supported, got {len(corners)} corners")
+                f.append([int(c[0]) for c in corners])
+                if all(len(c) > 1 and c[1] for c in corners):
+                    ft.append([int(c[1]) for c in corners])
+    if not v or not f:
+        raise ValueError(f"{path}: expected 'v' and 'f' lines of a triangle OBJ")
+    out = {"vertices": np.asarray(v, np.float32), "faces": np.asarray(f, np.int64) - 1}
+    if vt and len(ft) == len(f):
+        out["uvs"] = np.asarray(vt, np.float32)
+        out["uv_faces"] = np.asarray(ft, np.int64) - 1
+    return out
+
+
+def frame0_cameras(assets_root: Optional[os.PathLike] = None) -> Cameras:
+    """The 6 DANNCE cameras at the 640x569 tile size, without distortion."""
+    path = Path(assets_root) / MOUSE1 / "cameras.json" if assets_root else asset(f"{MOUSE1}/cameras.json")
+    cams = read_dannce_json(str(path)).resized(*TILE_SIZE)
+    return Cameras(cams.K, cams.R, cams.t, cams.width, cams.height, None, list(cams.names), cams.near, cams.far)
+
+
+def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = None, renderer=None,
+                       mask_threshold: float = 0.5) -> Path:
+    """Write markerless_mouse_1 frame 0 as a one-frame capture in ``out`` (resumable: a complete
+    folder is left as it is). Returns the capture folder."""
+    from ..registry import build
+
+    base = Path(assets_root) / FRAME0 if assets_root else asset(FRAME0)
+    if Path(base).resolve().parents[2] in [Path(out).resolve(), *Path(out).resolve().parents]:
+        raise ValueError(f"refusing to write the capture {out} inside the asset folder {base.parents[2]}")
+    cams = frame0_cameras(assets_root)
+    mesh = read_obj_mesh(base / "mammal_fits_world_mm" / "mouse_frame0.obj")
+    meta = {
+        "num_frames": 1, "fps": 100.0, "source": "real:markerless_mouse_1 (DANNCE), frame 0, undistorted 640x569 tiles",
+        "frame_numbers": [0],
+        "mask_source": "fit-derived: MAMMAL fit mouse_frame0.obj rendered with the mesh renderer",
+        "params_source": "vertices of the MAMMAL 6-view fit (DANNCE world, mm); no pose parameters",
+        "camera_note": "DANNCE calibration scaled to 640x569, distortion dropped (tiles are undistorted)",
+        "image_note": "each tile has a white 'View k - Original' label at the top left",
+    }
+    mesh_arrays = {k: mesh[k] for k in ("faces", "uvs", "uv_faces") if k in mesh}
+    writer = CaptureWriter(out, cams, meta, settings={"importer": "markerless_mouse_1_frame0", "version": 1},
+                           masks=True, params=True, mesh=mesh_arrays)
+    if writer.is_complete(0):
+        return writer.layout.root
+    images = np.stack([read_png(base / "frame0_6views_640x569" / f"view{k}_orig.png") for k in range(len(cams))])
+    if images.shape[1:3] != (cams.height, cams.width):
+        raise ValueError(f"{base}: tiles are {images.shape[2]}x{images.shape[1]}, expected {TILE_SIZE}")
+    # masks only: the hard z-buffer pass is enough (and ~10x faster than the soft silhouette)
+    renderer = renderer if renderer is not None else build("renderer", "mesh", soft_silhouette=False)
+    verts = torch.from_numpy(mesh["vertices"])
+    with torch.no_grad():
+        r = renderer(verts, torch.from_numpy(mesh["faces"]), cams)
+    masks = (r["alpha"] > mask_threshold).float()
+    writer.write_frame(0, images, masks, {"vertices": mesh["vertices"]})
+    writer.write_summary()
+    return writer.layout.root
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(prog="python -m moremouse.capture.real", description=__doc__.split("\n\n")[0])
+    p.add_argument("out", help="capture folder to create (never beside the assets)")
+    p.add_argument("--assets", default=None, help="folder holding real/ (default: shared/assets lookup)")
+    p.add_argument("--preview", action="store_true", help="also write preview.png")
+    a = p.parse_args(argv)
+    try:
+        root = import_frame0_real(a.out, a.assets)
+        if a.preview:
+            from .loader import CaptureSequence
+            from .preview import write_preview
+
+            write_preview(CaptureSequence(root))
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    print(root)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,20 @@
+# Paper scale (MoReMouse "Dense-view Dataset" + appendix): 18000-frame sequence, the first 6000
+# frames x 2 view sets x 64 views at 800x800 (12000 scenes); eval = the last 6000 frames x 4 views.
+# Multi-GPU: data.engine.name=lightning data.engine.accelerator=gpu data.engine.devices=8
+defaults:
+  - tiny
+  - _self_
+generation:
+  num_frames: 18000
+  resolution: 800
+  train:
+    max_frames: null
+    sets_per_frame: 2
+    views_per_scene: 64
+  eval:
+    max_frames: null
+  scenes_per_shard: 16
+loader:
+  batch_size: 8
+  num_workers: 8
+  val_scenes: 16

@@ -1,0 +1,43 @@
+# Embedded default dense-view dataset: small enough to generate in a few minutes on 2 CPU cores.
+# Everything under `generation` (plus the body and pose_prior configs) changes the pixels and is
+# hashed into the folder name: ${paths.data_dir}/dense_view-<hash>.
+name: dense_view_datamodule
+root: null              # null = ${paths.data_dir}/dense_view-<hash>; set to use a fixed folder
+generation:
+  source:
+    name: mesh_body     # scene_source key
+    background: white   # white | black | grey level | [r, g, b]
+    center: origin      # origin (body-model origin, paper) | centroid (vertex mean)
+  renderer:
+    name: mesh
+  num_frames: 300       # pose-sequence length: first third -> train, last third -> eval
+  seed: 0               # view-set seeds derive from (seed, frame, set)
+  resolution: 96
+  radius: 2.22
+  fov_deg: 29.86
+  train:
+    max_frames: 100     # null = every frame of the first third
+    sets_per_frame: 2
+    views_per_scene: 12
+    include_poles: true # top-down and bottom-up views
+    jitter: 0.0
+  eval:
+    max_frames: 24
+    views: [front, back, left, right]
+  scenes_per_shard: 25
+# Generation engine: single (default), or lightning (Trainer.predict, one shard per batch, DDP ranks).
+engine:
+  name: single
+  devices: 1
+  accelerator: auto
+  num_nodes: 1
+shard_range: null       # [start, stop) of the global shard list (train shards, then eval) for multirun
+sample:
+  num_target_views: 1   # paper: one input + one target view per scene
+  input_fraction: 0.75  # mask bounding extent / image side after input preprocessing
+  input_size: null      # [H, W] of the preprocessed input; null = rendered size
+  seed: 0               # view choice of the (deterministic) val / test samples
+loader:
+  batch_size: 4
+  num_workers: 0
+  val_scenes: 4

@@ -1,0 +1,40 @@
+# MoReMouse as in the paper appendix (Table "MoReMouse Architecture and Training Hyperparameters").
+# Random-init build (no weights needed): model.encoder.pretrained=null
+encoder:
+  name: dinov2
+  pretrained: facebook/dinov2-base   # hub id (must be in the HF cache) or a local snapshot folder
+  image_size: 378                     # -> 27 x 27 patch tokens + CLS, 768 channels
+  freeze: false
+  local_files_only: true
+decoder:
+  name: transformer
+  plane_size: 64
+  channels: 512
+  num_layers: 12
+  num_heads: 16
+  head_dim: 64
+  cross_attention_dim: 768
+  out_channels: 80
+  upsample: 2          # -> triplanes 3 x 80 x 128 x 128
+  gradient_checkpointing: true
+field:
+  name: multihead_mlp
+  radius: 0.87
+  aggregate: concat
+  width: 64
+  trunk_layers: 10
+  head_layers: 1
+  embedding_channels: 3
+  heads: [density, features, deformation]
+renderer:
+  name: nerf
+  radius: 0.87
+  num_samples: 128
+  density_bias: -1.0
+  density_activation: trunc_exp
+  background: white
+  chunk_size: 4096
+  normals: false
+  checkpoint: true
+render_resolution: 128
+rays_per_view: 4096

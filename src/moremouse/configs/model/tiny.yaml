@@ -1,0 +1,40 @@
+# CPU-sized MoReMouse: same pipeline as paper.yaml with small widths (random init throughout).
+encoder:
+  name: vit_tiny
+  image_size: 64
+  patch_size: 8
+  dim: 128
+  depth: 2
+  heads: 4
+decoder:
+  name: transformer
+  plane_size: 16
+  channels: 64
+  num_layers: 2
+  num_heads: 4
+  head_dim: 16
+  out_channels: 16
+  upsample: 2          # -> triplanes 3 x 16 x 32 x 32
+  gradient_checkpointing: false
+field:
+  name: multihead_mlp
+  radius: 0.87
+  aggregate: concat
+  width: 32
+  trunk_layers: 4
+  head_layers: 1
+  embedding_channels: 3
+  heads: [density, features, deformation]
+renderer:
+  name: nerf
+  radius: 0.87
+  num_samples: 32
+  density_bias: -1.0
+  density_activation: trunc_exp
+  background: white
+  chunk_size: 8192
+  normals: false
+  checkpoint: false
+# training hints for the system: render targets at 64^2, all rays of each view
+render_resolution: 64
+rays_per_view: null

@@ -1,0 +1,9 @@
+"""Reconstruction losses (registry kind ``loss``) and their weighted combination."""
+
+from .composite import CompositeLoss
+from .lpips_net import LpipsHandle, LpipsUnavailable, get_lpips, lpips_or_reason
+from .perceptual import LPIPSLoss
+from .terms import DepthLoss, MaskBCELoss, MSELoss, SmoothL1Loss
+
+__all__ = ["CompositeLoss", "LpipsHandle", "LpipsUnavailable", "get_lpips", "lpips_or_reason", "LPIPSLoss",
+           "DepthLoss", "MaskBCELoss", "MSELoss", "SmoothL1Loss"]

@@ -1,0 +1,9 @@
+"""Evaluation: image metrics (kind ``metric``), visual-hull IoU, results tables."""
+
+from .image import METRIC_KEYS, MetricSuite, evaluate_images, lpips_distance, mask_iou, psnr, ssim
+from .report import write_results_table, write_summary_json
+from .visual_hull import VisualHull, carve_visual_hull, hull_iou, hull_mesh, render_hull_masks
+
+__all__ = ["METRIC_KEYS", "MetricSuite", "evaluate_images", "lpips_distance", "mask_iou", "psnr", "ssim",
+           "write_results_table", "write_summary_json", "VisualHull", "carve_visual_hull", "hull_iou", "hull_mesh",
+           "render_hull_masks"]

@@ -1,0 +1,8 @@
+"""Renderers: the pure-PyTorch triangle mesh rasterizer (``mesh``) and, when present, Gaussians."""
+
+import importlib.util as _ilu
+
+from . import mesh  # noqa: F401  (registers renderer "mesh")
+
+if _ilu.find_spec(f"{__name__}.gaussians") is not None:  # written by another engineer; optional
+    from . import gaussians  # noqa: F401

@@ -1,0 +1,19 @@
+"""Differentiable 3D Gaussian splatting: pure-torch tile rasteriser (CPU/CUDA) and a gsplat backend.
+
+Importing this package registers the ``renderer`` key ``gaussians``::
+
+    r = build("renderer", "gaussians", backend="auto")
+    out = r(means, quats_wxyz, scales, opacities, colors, cameras)   # out["colors"] (B,H,W,C)
+"""
+
+from .binning import bin_gaussians
+from .composite import composite_tiles
+from .gsplat_backend import gsplat_available, rasterize_gsplat
+from .projection import Projected, covariance_3d, project_gaussians, quat_to_rotmat
+from .rasterize import rasterize_torch
+from .reference import rasterize_bruteforce
+from .renderer import GaussianRenderer, resolve_backend
+
+__all__ = ["GaussianRenderer", "Projected", "bin_gaussians", "composite_tiles", "covariance_3d",
+           "gsplat_available", "project_gaussians", "quat_to_rotmat", "rasterize_bruteforce",
+           "rasterize_gsplat", "rasterize_torch", "resolve_backend"]

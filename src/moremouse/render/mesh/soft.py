@@ -1,0 +1,160 @@
+"""Soft (antialiased) silhouettes: coverage from signed pixel-to-edge distances near the boundary.
+
+Only pixels within ``r = ceil(3 sigma)`` px of the hard silhouette get a soft value. Their
+candidate faces are the faces visible in their (2r+1)² neighbourhood of the hard face-id map.
+* Outside pixels: alpha = sigmoid(-d / sigma), d = distance to the nearest candidate triangle.
+* Inside pixels: alpha = sigmoid(+d / sigma), d = distance to the nearest *silhouette* edge
+  among the candidates' edges: a contour edge (its neighbour face across it faces the other way
+  on screen, or it has none) whose outer side, probed 1 px out, is background.
+Both sides meet at 0.5 on the edge, so alpha is continuous as an edge sweeps over a pixel, and
+the distances are differentiable functions of the projected vertices. Occlusion edges inside
+the silhouette (e.g. a limb over the body) stay hard.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from .interp import perspective_correct, pixel_centers, screen_barycentrics
+
+
+class SoftCoverage(NamedTuple):
+    """alpha (N,H,W) soft coverage; for the outside band pixels ``out_vis`` (N,H,W) bool, their
+    nearest face ``out_g`` (Q,) (flat id) and the perspective-correct barycentrics ``out_bary``
+    (Q,3) of the nearest point on it (used to antialias colours)."""
+
+    alpha: Tensor
+    out_vis: Tensor
+    out_g: Tensor
+    out_bary: Tensor
+
+
+def _segment_distance(p: Tensor, a: Tensor, b: Tensor):
+    """Distance from p to segments [a,b] (broadcast, last dim 2) and the nearest points."""
+    ab = b - a
+    t = ((p - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)
+    q = a + t.clamp(0, 1).unsqueeze(-1) * ab
+    return ((p - q).pow(2).sum(-1) + 1e-12).sqrt(), q
+
+
+def edge_neighbors(faces: Tensor) -> Tensor:
+    """(F,3) faces -> (F,3) the face across edge i = (v_i, v_{i+1}), -1 on open boundaries
+    (non-manifold edges keep one arbitrary partner)."""
+    nf = faces.shape[0]
+    e = torch.stack([faces, faces.roll(-1, dims=1)], -1).reshape(-1, 2)  # (3F,2), row 3f+i
+    key = e.amin(1) * (int(faces.max()) + 1 if nf else 1) + e.amax(1)
+    key, order = torch.sort(key, stable=True)
+    same = (key[1:] == key[:-1]).nonzero().squeeze(1)
+    nb = torch.full((3 * nf,), -1, dtype=torch.long, device=faces.device)
+    nb[order[same]] = order[same + 1] // 3
+    nb[order[same + 1]] = order[same] // 3
+    return nb.view(nf, 3)
+
+
+def _window_faces(gbuf: Tensor, idx: Tensor, r: int) -> Tensor:
+    """Face ids (B,(2r+1)²) of the hard map in the window around pixels idx (B,3) (-1 empty)."""
+    _, h, w = gbuf.shape
+    d = torch.arange(-r, r + 1, device=gbuf.device)
+    oy, ox = torch.meshgrid(d, d, indexing="ij")
+    yy = (idx[:, 1:2] + oy.reshape(1, -1)).clamp(0, h - 1)
+    xx = (idx[:, 2:3] + ox.reshape(1, -1)).clamp(0, w - 1)
+    return gbuf[idx[:, :1].expand_as(yy), yy, xx]
+
+
+def _edges(xy_flat: Tensor, gfaces: Tensor, cand: Tensor, p: Tensor):
+    """Triangles (B,K,3,2) of candidate faces cand (B,K) (clamped >= 0), the distance (B,K,3) from
+    pixel centres p (B,2) to their edges i = (v_i, v_i+1) and the nearest edge points (B,K,3,2)."""
+    tri = xy_flat[gfaces[cand]]
+    dist, q = _segment_distance(p[:, None, None, :], tri, tri.roll(-1, dims=2))
+    return tri, dist, q
+
+
+@torch.no_grad()
+def _silhouette_edges(tri: Tensor, q: Tensor, cand: Tensor, cam: Tensor, area: Tensor, nbrs: Tensor,
+                      hard: Tensor, pixel_center: float) -> Tensor:
+    """(B,K,3) bool: edge is a contour (the face across it faces the other way on screen, or there
+    is none) and the pixel 1 px beyond it (at the nearest point q) is background."""
+    nf = nbrs.shape[0]
+    nb = nbrs[cand % nf]  # (B,K,3)
+    gnb = (cand // nf)[..., None] * nf + nb.clamp_min(0)
+    contour = (nb < 0) | (torch.sign(area[gnb]) != torch.sign(area[cand])[..., None])
+    a, b, c = tri, tri.roll(-1, dims=2), tri.roll(-2, dims=2)
+    e = b - a
+    nrm = torch.stack([e[..., 1], -e[..., 0]], -1)
+    nrm = F.normalize(torch.where(((c - a) * nrm).sum(-1, keepdim=True) > 0, -nrm, nrm), dim=-1)
+    probe = torch.round(q + nrm - pixel_center).long()  # pixel 1 px out, away from the face
+    px, py = probe[..., 0], probe[..., 1]
+    _, h, w = hard.shape
+    inimg = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+    bg = ~hard[cam[:, None, None].expand_as(px), py.clamp(0, h - 1), px.clamp(0, w - 1)] | ~inimg
+    return contour & bg
+
+
+def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: float,
+                  pixel_center: float = 0.5) -> SoftCoverage:
+    """Soft silhouette of a hard rasterization.
+
+    Args:
+        xy: (N,V,2) projected vertices (differentiable); z: (N,V) depths;
+        gfaces: (N*F,3) flat faces; gbuf: (N,H,W) flat face id map (-1 empty);
+        sigma: softness in pixels (> 0).
+    """
+    if sigma <= 0:
+        raise ValueError(f"soft_sigma must be > 0 pixels, got {sigma}")
+    n, h, w = gbuf.shape
+    r = max(1, math.ceil(3 * sigma))
+    hard = gbuf >= 0
+    m = hard[:, None].to(xy.dtype)
+    dil = F.max_pool2d(m, 2 * r + 1, 1, r)[:, 0] > 0
+    ero = -F.max_pool2d(-m, 2 * r + 1, 1, r)[:, 0] > 0
+    alpha = hard.to(xy.dtype)
+    xy_flat = xy.reshape(-1, 2)
+    big = 1e4  # "no edge within reach": sigmoid saturates, gradient 0
+
+    # outside band: distance to the nearest visible candidate triangle
+    oidx = (dil & ~hard).nonzero()
+    cand = _window_faces(gbuf, oidx, r)
+    valid = cand >= 0
+    cand = cand.clamp_min(0)
+    po = pixel_centers(oidx, pixel_center, xy.dtype)
+    tri, dist, q = _edges(xy_flat, gfaces, cand, po)
+    dmin = torch.where(valid, dist.amin(-1), torch.full_like(dist[..., 0], big))
+    dbest, arg = dmin.min(1)
+    alpha = alpha.index_put((oidx[:, 0], oidx[:, 1], oidx[:, 2]), torch.sigmoid(-dbest / sigma))
+    rows = torch.arange(oidx.shape[0], device=gbuf.device)
+    g = cand[rows, arg]
+    qn = q[rows, arg, dist[rows, arg].argmin(-1)]  # nearest point on the nearest face (Q,2)
+    wq = screen_barycentrics(tri[rows, arg], qn).clamp_min(0)
+    wq = wq / wq.sum(-1, keepdim=True).clamp_min(1e-12)
+    bq, _ = perspective_correct(wq, z.reshape(-1)[gfaces[g]])
+    out_vis = dil & ~hard
+
+    # inside band: distance to the nearest silhouette edge of the candidates or their neighbours
+    # (the contour face next to a silhouette is often a sliver that covers no pixel centre)
+    iidx = (hard & ~ero).nonzero()
+    if iidx.shape[0]:
+        nf = gfaces.shape[0] // n
+        nbrs = edge_neighbors(gfaces[:nf])
+        c0 = _window_faces(gbuf, iidx, r)
+        ok0 = c0 >= 0
+        c0 = c0.clamp_min(0)
+        nb = nbrs[c0 % nf]
+        c1 = ((c0 // nf)[..., None] * nf + nb.clamp_min(0)).flatten(1)
+        cand = torch.cat([c0, c1], 1)
+        valid = torch.cat([ok0, (ok0[..., None] & (nb >= 0)).flatten(1)], 1)
+        with torch.no_grad():
+            xf = xy.detach().reshape(-1, 2)[gfaces]
+            area = (xf[:, 1, 0] - xf[:, 0, 0]) * (xf[:, 2, 1] - xf[:, 0, 1]) \
+                - (xf[:, 2, 0] - xf[:, 0, 0]) * (xf[:, 1, 1] - xf[:, 0, 1])
+        tri, dist, q = _edges(xy_flat, gfaces, cand, pixel_centers(iidx, pixel_center, xy.dtype))
+        sil = _silhouette_edges(tri.detach(), q.detach(), cand, iidx[:, 0], area, nbrs, hard, pixel_center)
+        sil = sil & valid[..., None]
+        d_in = torch.where(sil, dist, torch.full_like(dist, big)).flatten(1).amin(1)
+        alpha = alpha.index_put((iidx[:, 0], iidx[:, 1], iidx[:, 2]), torch.sigmoid(d_in / sigma))
+    # rows of (g, bq) follow out_vis.nonzero() (row-major), as oidx does
+    return SoftCoverage(alpha, out_vis, g, bq)

@@ -1,0 +1,68 @@
+"""Lightning Trainer, loggers and callbacks from the Hydra config (registry keys, no import paths)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Any, Dict, List
+
+import lightning as L
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+
+def _as_dict(node: Any) -> Dict[str, Any]:
+    if node is None:
+        return {}
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
+    return dict(node)
+
+
+def build_loggers(logger_cfg: Any, output_dir: str) -> List[Any]:
+    """``logger`` group: a mapping of logger entries, each ``{name: csv|tensorboard|wandb, ...}``."""
+    loggers = []
+    for entry in _as_dict(logger_cfg).values():
+        entry = dict(entry)
+        kind = entry.pop("name")
+        save_dir = entry.pop("save_dir", output_dir) or output_dir
+        if kind == "csv":
+            from lightning.pytorch.loggers import CSVLogger
+
+            loggers.append(CSVLogger(save_dir=save_dir, name="csv", version=entry.pop("version", 0)))
+        elif kind == "tensorboard":
+            from lightning.pytorch.loggers import TensorBoardLogger
+
+            loggers.append(TensorBoardLogger(save_dir=save_dir, name="tensorboard", version=entry.pop("version", 0)))
+        elif kind == "wandb":
+            from lightning.pytorch.loggers import WandbLogger
+
+            offline = bool(entry.pop("offline", True))
+            if offline:  # works without a login; `wandb sync <run dir>/wandb` uploads later
+                os.environ.setdefault("WANDB_MODE", "offline")
+            loggers.append(WandbLogger(save_dir=save_dir, offline=offline, **entry))
+        else:
+            raise ValueError(f"unknown logger {kind!r}; known: csv, tensorboard, wandb")
+    return loggers
+
+
+def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Trainer:
+    tcfg = _as_dict(cfg.trainer)
+    ckpt_cfg = _as_dict(cfg.get("checkpoint"))
+    ckpt_dir = Path(output_dir) / "checkpoints"
+    callbacks = [
+        ModelCheckpoint(dirpath=str(ckpt_dir), filename="step{step:07d}", auto_insert_metric_name=False,
+                        every_n_train_steps=int(ckpt_cfg.get("every_n_steps", 500)), save_last=True,
+                        save_top_k=int(ckpt_cfg.get("keep", -1))),
+        LearningRateMonitor(logging_interval="step"),
+        *extra_callbacks,
+    ]
+    if tcfg.get("enable_progress_bar", True):
+        callbacks.append(TQDMProgressBar(refresh_rate=int(tcfg.pop("progress_refresh_rate", 10))))
+    else:
+        tcfg.pop("progress_refresh_rate", None)
+    loggers = build_loggers(cfg.get("logger"), output_dir)
+    return L.Trainer(default_root_dir=output_dir, logger=loggers or False, callbacks=callbacks, **tcfg)

@@ -1,0 +1,86 @@
+import subprocess
+import sys
+
+import pytest
+
+from moremouse.registry import KINDS, REGISTRY, Registry, RegistryError, build_from_cfg
+
+
+def test_register_find_build():
+    reg = Registry()
+    reg._loaded = True  # isolated registry: no built-ins
+
+    @reg.register("loss", "dummy_l1")
+    class L1:
+        def __init__(self, weight=1.0):
+            self.weight = weight
+
+    assert reg.find("loss", "dummy_l1") is L1
+    assert reg.build("loss", "dummy_l1", weight=2.0).weight == 2.0
+    assert reg.entries("loss")["loss"]["dummy_l1"].origin == "module:test_registry"
+
+
+def test_duplicate_key_is_error():
+    reg = Registry()
+    reg._loaded = True
+    reg.add("body", "x", object)
+    with pytest.raises(RegistryError, match="duplicate body key 'x'"):
+        reg.add("body", "x", int)
+
+
+def test_unknown_key_lists_known():
+    with pytest.raises(RegistryError) as ei:
+        REGISTRY.find("rig", "no_such_rig")
+    msg = str(ei.value)
+    assert "sphere" in msg and "eval4" in msg
+
+
+def test_unknown_kind():
+    with pytest.raises(RegistryError, match="unknown component kind"):
+        REGISTRY.find("nope", "x")
+
+
+def test_build_from_cfg_refuses_target():
+    with pytest.raises(RegistryError, match="_target_"):
+        build_from_cfg("rig", {"_target_": "os.system", "name": "sphere"})
+    cams = build_from_cfg("rig", {"name": "sphere", "num_views": 4, "resolution": 32})
+    assert len(cams) == 4
+
+
+def test_broken_plugin_is_reported_and_rest_works(monkeypatch):
+    from importlib import metadata
+
+    class EP:
+        name = "broken"
+        value = "nonexistent_pkg_xyz:register"
+        dist = None
+
+        def load(self):
+            raise ImportError("No module named 'nonexistent_pkg_xyz'")
+
+    class GoodEP:
+        name = "good"
+        value = "good_pkg:register"
+        dist = None
+
+        def load(self):
+            return lambda registry: registry.add("rig", "good_rig", lambda: "ok")
+
+    class EPs(list):
+        def select(self, group):
+            return self if group == "moremouse.plugins" else []
+
+    monkeypatch.setattr(metadata, "entry_points", lambda: EPs([EP(), GoodEP()]))
+    reg = Registry()
+    reg.load()
+    assert [f.name for f in reg.plugin_failures] == ["broken"]
+    assert "nonexistent_pkg_xyz" in reg.plugin_failures[0].error
+    assert reg.find("rig", "good_rig")() == "ok"
+    assert reg.entries("rig")["rig"]["good_rig"].origin == "plugin:good_pkg"
+
+
+def test_every_kind_listed_by_cli():
+    out = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components"], capture_output=True, text=True,
+                         check=True).stdout
+    for kind in KINDS:
+        assert f"{kind}:" in out
