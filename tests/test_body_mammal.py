@@ -117,3 +117,17 @@ def test_missing_and_malformed_files(tmp_path):
         MammalMouse(model_dir=str(d))
     with pytest.raises(FileNotFoundError, match="not found"):
         MammalMouse(model_dir=str(tmp_path / "nope"))
+
+
+def test_texture_path(tmp_path):
+    from moremouse.body.mammal import MammalMouse
+
+    tex = ROOT / "real/markerless_mouse_1/frame0_mammal/mammal_uv_texture_512_from_real_frames.png"
+    if not tex.is_file():
+        pytest.skip(f"{tex} not present")
+    m = MammalMouse(model_dir=str(MODEL), drop_mouth_interior=True, texture_path=str(tex))
+    assert m.texture.shape[-1] == 3 and m.texture.shape[0] == 512 and 0 <= float(m.texture.min())
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image")
+    with pytest.raises(ValueError, match="bad.png"):
+        MammalMouse(model_dir=str(MODEL), texture_path=str(bad))

@@ -8,11 +8,8 @@ from moremouse.registry import build
 
 
 @pytest.fixture(scope="module")
-def mouse(tmp_path_factory):
-    import os
-
-    os.environ.setdefault("MOREMOUSE_CACHE", str(tmp_path_factory.mktemp("cache")))
-    return build("body", "procedural")
+def mouse():
+    return build("body", "procedural")  # cached in the user cache after the first build
 
 
 def test_mesh_is_watertight_and_sized(mouse):
@@ -87,3 +84,16 @@ def test_deterministic_and_cached(mouse):
     assert torch.equal(again.rest_vertices, mouse.rest_vertices) and torch.equal(again.texture, mouse.texture)
     with pytest.raises(ValueError, match="resolution"):
         build("body", "procedural", resolution=-1)
+
+
+def test_cache_is_atomic_and_recovers(tmp_path, monkeypatch):
+    monkeypatch.setenv("MOREMOUSE_CACHE", str(tmp_path))
+    coarse = build("body", "procedural", resolution=2.5, smooth_iters=2)
+    files = list((tmp_path / "body").glob("procedural_*.npz"))
+    assert len(files) == 1 and not list((tmp_path / "body").glob(".*"))  # no temp files left
+    files[0].write_bytes(b"truncated")
+    again = build("body", "procedural", resolution=2.5, smooth_iters=2)
+    assert torch.equal(again.rest_vertices, coarse.rest_vertices)
+    assert coarse.num_vertices < 5000  # resolution scales the mesh
+    t = build("body", "procedural", target_vertices=3000, smooth_iters=2, use_cache=False)
+    assert 2000 < t.num_vertices < 4500

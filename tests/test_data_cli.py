@@ -44,7 +44,7 @@ def test_render_cli_bad_config_is_one_error(tmp_path):
     env = dict(os.environ)
     env.pop("HYDRA_FULL_ERROR", None)
     cmd = [sys.executable, "-c", "from moremouse.cli.render import main; main()", *OVERRIDES,
-           "data.generation.source.background=purple", f"paths.data_dir={tmp_path / 'data'}",
+           "data.engine.name=bogus", f"paths.data_dir={tmp_path / 'data'}",
            f"hydra.run.dir={tmp_path / 'run'}"]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=240)
-    assert p.returncode == 2 and "background" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode == 2 and "data.engine.name" in p.stderr and "Traceback" not in p.stderr

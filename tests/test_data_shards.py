@@ -111,3 +111,16 @@ def test_crash_leaves_no_half_written_shard(tmp_path):
 def test_bad_shard_range(tmp_path):
     with pytest.raises(ValueError, match="shard_range"):
         _gen(tmp_path).run(shard_range=[3, 1], progress=False)
+
+
+def test_lightning_predict_engine_writes_pending_shards(tmp_path):
+    from moremouse.data.distributed import run_lightning
+
+    root = tmp_path / "ds"
+    _gen(root).run(shard_range=[1, 2], progress=False)
+    before = (root / "train" / "shard-000001.tar").stat().st_mtime_ns
+    res = run_lightning(_gen(root), devices=1, accelerator="cpu", progress=False)
+    assert res["written_shards"] == 3 and res["complete"]
+    assert (root / "train" / "shard-000001.tar").stat().st_mtime_ns == before
+    assert read_manifest(root)["splits"]["eval"]["num_scenes"] == 2
+    assert len(ShardReader(root / "eval")) == 2 and not [p for p in root.rglob(".*")]

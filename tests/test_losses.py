@@ -37,6 +37,8 @@ def test_mse_zero_for_identical_and_hand_value():
     # embedding absent on one side -> only RGB
     del pred["embedding"]
     assert torch.allclose(mse(pred, tgt), rgb_only(pred, tgt))
+    with pytest.raises(ValueError, match="none of the channels"):
+        build("loss", "mse", channels=["embedding"])(pred, tgt)
 
 
 def test_smooth_l1_hand_value():

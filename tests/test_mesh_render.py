@@ -107,7 +107,10 @@ def test_gradcheck_soft_path():
         return torch.cat([out["rgb"].flatten(), out["alpha"].flatten(), out["depth"].flatten(),
                           out["emb"].flatten(), out["normal"].flatten()])
 
-    assert torch.autograd.gradcheck(fn, (V, C), eps=1e-6, atol=1e-5, rtol=1e-3)
+    # fast mode: random projections of the Jacobian, one backward instead of one per output pixel
+    assert torch.autograd.gradcheck(fn, (V, C), eps=1e-6, atol=1e-5, rtol=1e-3, fast_mode=True)
+    assert torch.autograd.gradcheck(lambda v: r(v, F, cams)["alpha"][0, 2:10, 2:10].flatten(), (V,),
+                                    eps=1e-6, atol=1e-5, rtol=1e-3)
     alpha = r(V, F, cams)["alpha"]
     assert 0 < float(((alpha > 0.02) & (alpha < 0.98)).sum())  # there is a soft band at all
 
@@ -142,7 +145,7 @@ def test_per_camera_meshes_texture_and_normals():
     mesh, cams = _mesh("icosphere"), _cams(2, 40)
     V = torch.tensor(mesh.vertices, dtype=torch.float32)
     Vn = torch.stack([V, V + torch.tensor([0.2, 0.0, 0.0])])
-    r = build("renderer", "mesh", background=1.0)
+    r = MeshRenderer(background=1.0)
     shared = r(V, torch.tensor(mesh.faces), cams)
     per = r(Vn, torch.tensor(mesh.faces), cams)
     assert torch.equal(per["mask"][0], shared["mask"][0]) and not torch.equal(per["mask"][1], shared["mask"][1])

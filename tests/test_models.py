@@ -12,8 +12,8 @@ from torch import nn
 
 from moremouse.cameras import Cameras, look_at, sphere_rig
 from moremouse.models import (Dinov2Encoder, MoReMouseNet, MultiHeadMLPField, NeRFRenderer, TriplaneTransformer,
-                              ViTTinyEncoder, composite_weights, ray_sphere_intersect, sample_along_rays,
-                              sample_triplanes, trunc_exp)
+                              ViTTinyEncoder, composite_weights, pixel_centers, ray_sphere_intersect,
+                              sample_along_rays, sample_triplanes, trunc_exp)
 from moremouse.models.activations import TRUNC_EXP_MAX
 from moremouse.registry import build
 
@@ -199,13 +199,14 @@ def test_chunked_equals_unchunked_and_pixel_subset():
     assert a["rgb"].shape == (1, 2, 8, 8, 3) and a["embedding"].shape == (1, 2, 8, 8, 3)
     for k in a:
         assert torch.allclose(a[k], b[k], atol=1e-6), k
-    pix = torch.tensor([[[0.5, 0.5], [3.5, 6.5]], [[7.5, 7.5], [2.5, 0.5]]])  # (V, R, 2) pixel centres
+    idx = torch.tensor([[0, 53, 7], [63, 2, 40]])  # (V, R) flat pixel indices
+    pix = pixel_centers(idx, 8)
+    assert torch.equal(pix[0, 1], torch.tensor([5.5, 6.5]))  # 53 = row 6, column 5
     sub = full(fld, tri, cams, pixels=pix)
-    assert sub["rgb"].shape == (1, 2, 2, 3)
-    for v in range(2):
-        for r in range(2):
-            x, y = int(pix[v, r, 0]), int(pix[v, r, 1])
-            assert torch.allclose(sub["depth"][0, v, r], a["depth"][0, v, y, x], atol=1e-6)
+    assert sub["rgb"].shape == (1, 2, 3, 3)
+    for k in ("rgb", "depth", "embedding"):
+        gathered = torch.stack([a[k][0, v].reshape(64, -1)[idx[v]] for v in range(2)])
+        assert torch.allclose(sub[k][0], gathered, atol=1e-6), k
 
 
 def test_stratified_in_training_only():

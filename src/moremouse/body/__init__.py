@@ -14,3 +14,6 @@ __all__ = ["BodyModel", "BodyOutput", "PoseParams", "apply_global", "axis_angle_
            "lbs", "make_transform", "matrix_to_axis_angle", "rigid_inverse", "skin_vertices", "skinning_transforms",
            "tree_levels", "ArticulatedBody", "MOUSE22_BONES", "MOUSE22_NAMES", "fur_texture", "fur_texture_for",
            "ProceduralMouse", "MammalMouse", "GoogleMouse"]
+from .pose_prior import SyntheticPosePrior, time_split  # noqa: E402
+
+__all__ += ["SyntheticPosePrior", "time_split"]

@@ -93,6 +93,12 @@ class ArticulatedBody(BodyModel):
             R = torch.cat([R[:, :j], (R[:, j] * d[:, None, :]).unsqueeze(1), R[:, j + 1:]], 1)
         return R
 
+    def world_transforms(self, params: PoseParams) -> Tensor:
+        """(B,J,4,4) posed joint transforms before Ψ_g (FK only, no skinning: cheap for long sequences)."""
+        offsets = self.rest_offsets[None] * self.bone_scales(params.bone_lengths)[..., None]
+        return forward_kinematics(self.local_linear(params.theta, params.bone_lengths), offsets, self.parents,
+                                  self._levels)
+
     def forward(self, params: PoseParams) -> BodyOutput:
         """Ψ -> posed vertices (B,V,3), joints (B,J,3), keypoints (B,K,3) in mm, transforms (B,J,4,4)."""
         theta = params.theta
@@ -100,8 +106,7 @@ class ArticulatedBody(BodyModel):
             raise ValueError(f"theta must be (B,{self.num_joints},3), got {tuple(theta.shape)}")
         if params.bone_lengths.shape[-1] != self.num_bone_params:
             raise ValueError(f"bone_lengths must be (B,{self.num_bone_params}), got {tuple(params.bone_lengths.shape)}")
-        offsets = self.rest_offsets[None] * self.bone_scales(params.bone_lengths)[..., None]
-        G = forward_kinematics(self.local_linear(theta, params.bone_lengths), offsets, self.parents, self._levels)
+        G = self.world_transforms(params)
         A = G @ self.G_rest_inv
         verts = skin_vertices(A, self.rest_vertices, self.skin_weights)
         joints = G[..., :3, 3]

@@ -39,15 +39,16 @@ def _mesh_from_cfg(cfg: DictConfig):
 
 
 def run(cfg: DictConfig) -> dict:
-    from ..embedding import cached_embedding
-    from ..embedding.preview import save_preview
-    from ..utils.paths import atomic_path
-
+    """Embed the configured mesh, write ``out`` (.npz) and optionally a ``preview`` PNG."""
     if OmegaConf.is_missing(cfg, "out") or not cfg.out:
         raise ValueError("out=FILE.npz is required (where to write the embedding)")
     out = Path(str(cfg.out))
     if out.suffix != ".npz":
         raise ValueError(f"out must be a .npz file, got {out}")
+    from ..embedding import cached_embedding
+    from ..embedding.preview import save_preview
+    from ..utils.paths import atomic_path
+
     v, f, key = _mesh_from_cfg(cfg)
     opts = dict(method=cfg.geodesic.method, t_coef=float(cfg.geodesic.t_coef),
                 loss=OmegaConf.to_container(cfg.loss, resolve=True), dim=int(cfg.dim), block=int(cfg.block),

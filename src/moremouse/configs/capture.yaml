@@ -3,8 +3,8 @@
 defaults:
   - paths: default
   - hydra: default
-  - optional capture: null
   - _self_
+  - optional capture: null   # presets (capture=paper / capture=tiny) override the values below
 
 task_name: capture
 out: null                 # capture folder; null = <hydra run dir>/capture. Re-running on it resumes.

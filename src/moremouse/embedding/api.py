@@ -60,6 +60,19 @@ def _loss_cfg(loss: Union[str, Mapping[str, Any]]) -> Dict[str, Any]:
     return cfg
 
 
+def _progress_logger(step: float = 0.2):
+    """callback(done, total) logging about every ``step`` of the way (geodesics take a while)."""
+    state = {"next": step, "t0": time.perf_counter()}
+
+    def report(done: int, total: int) -> None:
+        if done >= state["next"] * total:
+            log.info("geodesics: %d / %d rows (%.0fs)", done, total, time.perf_counter() - state["t0"])
+            while state["next"] * total <= done:
+                state["next"] += step
+
+    return report
+
+
 def compute_embedding(vertices, faces, method: str = "heat", t_coef: float = 1.0,
                       loss: Union[str, Mapping[str, Any]] = "stress", dim: int = 3, block: int = 1024,
                       hue_range=(0.0, 0.8), saturation_range=(0.25, 1.0), percentile: float = 0.0) -> EmbeddingResult:
@@ -78,7 +91,7 @@ def compute_embedding(vertices, faces, method: str = "heat", t_coef: float = 1.0
     timings: Dict[str, float] = {}
     t = time.perf_counter()
     comps = split_components(v, f)
-    G = geodesic_matrix(v, f, method=method, t_coef=t_coef, components=comps)
+    G = geodesic_matrix(v, f, method=method, t_coef=t_coef, components=comps, progress=_progress_logger())
     timings["geodesics"] = time.perf_counter() - t
     t = time.perf_counter()
     E0 = classical_mds(G, dim=dim, block=block)

@@ -16,8 +16,8 @@ import torch
 from scipy.sparse.linalg import LinearOperator, eigsh
 
 
-def _as_tensor(G) -> torch.Tensor:
-    """Share memory with a numpy float32 matrix (no copy)."""
+def as_tensor32(G) -> torch.Tensor:
+    """(V,V) float32 numpy matrix -> torch tensor sharing its memory (no copy)."""
     if isinstance(G, torch.Tensor):
         return G
     if G.dtype != np.float32:
@@ -34,7 +34,7 @@ def classical_mds(G, dim: int = 3, block: int = 1024, seed: int = 0) -> np.ndarr
     Returns:
         X: (V,dim) float64, columns ordered by decreasing eigenvalue (negative ones clipped to 0).
     """
-    Gt = _as_tensor(G)
+    Gt = as_tensor32(G)
     n = Gt.shape[0]
     if n <= dim:
         raise ValueError(f"classical MDS into {dim} dimensions needs more than {dim} points, got {n}")
@@ -76,7 +76,7 @@ class PairStats:
 
 def pair_stats(X, G, block: int = 1024) -> PairStats:
     """Stress statistics of an embedding X (V,D) against distances G (V,V) float32, one block pass."""
-    Gt = _as_tensor(G)
+    Gt = as_tensor32(G)
     Xt = (X if isinstance(X, torch.Tensor) else torch.from_numpy(np.asarray(X))).detach().float()
     n = Gt.shape[0]
     s = torch.zeros(6, dtype=torch.float64)  # Σd, Σg, Σd², Σg², Σdg, Σ(d-g)²
@@ -98,18 +98,19 @@ def pair_stats(X, G, block: int = 1024) -> PairStats:
                      correlation=float(corr), num_pairs=m)
 
 
-def guttman_step(X: torch.Tensor, G, block: int = 1024) -> Tuple[torch.Tensor, float]:
+def guttman_step(X: torch.Tensor, G, block: int = 1024, update: bool = True) -> Tuple[Optional[torch.Tensor], float]:
     """One SMACOF step (unit weights): X⁺ = (1/V) B(X) X with B_ij = −G_ij / d_ij (i ≠ j).
 
     Args:
         X: (V,D) float32; G: (V,V) float32.
+        update: False = only measure the stress (X⁺ is None).
     Returns:
-        (X⁺ (V,D) float32, raw stress Σ_{i≠j} (d_ij − G_ij)² of the input X).
+        (X⁺ (V,D) float32 or None, raw stress Σ_{i≠j} (d_ij − G_ij)² of the input X).
     Kept to few full-size passes per block: this is the inner loop of the refinement.
     """
-    Gt = _as_tensor(G)
+    Gt = as_tensor32(G)
     n = Gt.shape[0]
-    Xn = torch.empty_like(X)
+    Xn = torch.empty_like(X) if update else None
     # d_ij is clamped below, which keeps ratio·(x_i − x_j) bounded by G_ij for (near-)coincident points.
     eps = 1e-7 * float(Gt[0].max() or 1.0)
     srr = 0.0
@@ -119,6 +120,8 @@ def guttman_step(X: torch.Tensor, G, block: int = 1024) -> Tuple[torch.Tensor, f
         d = torch.cdist(X[i0:i1], X, compute_mode="donot_use_mm_for_euclid_dist")
         r = torch.sub(d, g)
         srr += float(torch.dot(r.view(-1), r.view(-1)))  # the diagonal is 0 − 0 up to rounding
+        if not update:
+            continue
         ratio = torch.div(g, d.clamp_min_(eps), out=r)  # diagonal: g = 0 -> ratio 0, as B_ii excludes j = i
         Xn[i0:i1] = (ratio.sum(1, keepdim=True) * X[i0:i1] - ratio @ X) / n
     return Xn, srr

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..registry import register
-from .mds import _as_tensor, guttman_step, pair_stats
+from .mds import as_tensor32, guttman_step, pair_stats
 
 log = logging.getLogger(__name__)
 
@@ -35,16 +35,17 @@ class FullStress:
         """Args: E (V,D) start, G (V,V) float32. Returns E (V,D) float64 and the normalized stress
         before each step and after the last (len = steps + 1)."""
         X = torch.as_tensor(np.asarray(E, dtype=np.float32))
-        Gt = _as_tensor(G)
+        Gt = as_tensor32(G)
         sgg = sum(float(torch.dot(Gt[i:i + self.block].reshape(-1), Gt[i:i + self.block].reshape(-1)))
                   for i in range(0, len(Gt), self.block))
         history: List[float] = []
         for it in range(self.iterations + 1):
-            Xn, srr = guttman_step(X, Gt, self.block)  # stress of X, and the next iterate
+            last = it == self.iterations
+            Xn, srr = guttman_step(X, Gt, self.block, update=not last)  # stress of X (+ next iterate)
             history.append(float(np.sqrt(srr / sgg)))
             log.debug("smacof %d: normalized stress %.5f", it, history[-1])
             converged = it > 0 and history[-2] - history[-1] <= self.tol * history[-2]
-            if it == self.iterations or converged:
+            if last or converged:
                 break  # X (whose stress was just measured) is the result
             X = Xn
         return X.double().numpy(), history
@@ -65,7 +66,7 @@ class SampledStress:
     def loss(E: torch.Tensor, G, i: torch.Tensor, j: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
         """Mean squared stress on pairs (i, j): E (V,D) differentiable, G (V,V), i/j (P,) long,
         G divided by ``scale`` -> scalar."""
-        g = _as_tensor(G)[i, j].to(E) / scale
+        g = as_tensor32(G)[i, j].to(E) / scale
         d = (E[i] - E[j]).pow(2).sum(-1).clamp_min(1e-12).sqrt()  # clamp: finite grad at i == j
         return (d - g).pow(2).mean()
 
@@ -73,7 +74,7 @@ class SampledStress:
         """Args: E (V,D) start, G (V,V) float32. Returns E (V,D) float64 and the full normalized
         stress at the start, every ``eval_every`` steps and at the end."""
         n = len(E)
-        Gt = _as_tensor(G)
+        Gt = as_tensor32(G)
         # Work in units of the mean geodesic so one learning rate suits any mesh scale.
         scale = float(Gt[:: max(1, n // 256)].mean()) or 1.0
         X = torch.tensor(np.asarray(E, dtype=np.float32) / scale, requires_grad=True)

@@ -54,6 +54,9 @@ class MSELoss(nn.Module):
             _same_shape(p, t, "mse", key)
             term = F.mse_loss(p, t)
             total = term if total is None else total + term
+        if total is None:
+            raise ValueError(f"loss 'mse': none of the channels {self.channels} is present in both pred "
+                             f"({sorted(pred)}) and target ({sorted(target)})")
         return total
 
 

@@ -22,7 +22,8 @@ Typical use::
     out["triplanes"]  # (B, 3, C, H_t, W_t)
 
     # random-ray training: pixels (V, R, 2) or (B, V, R, 2) -> outputs (B, V, R, k)
-    out = net(images, cameras, pixels=pix)
+    idx = torch.randint(0, H * W, (V, R))                  # also gathers the targets
+    out = net(images, cameras, pixels=pixel_centers(idx, W))
     tri = net.encode(images); out = net.render(tri, cameras, normals=True, background="black")
 
 Frames and units: the scene is the dense-view unit scene (millimetres / 180); the triplanes span
@@ -34,12 +35,12 @@ from .activations import trunc_exp
 from .encoders import Dinov2Encoder, ViTTinyEncoder
 from .field import MultiHeadMLPField, sample_triplanes
 from .nerf_renderer import NeRFRenderer
-from .rays import composite_weights, ray_sphere_intersect, sample_along_rays
+from .rays import composite_weights, pixel_centers, ray_sphere_intersect, sample_along_rays
 from .reconstructor import MoReMouseNet
 from .triplane_decoder import TriplaneTransformer
 
 __all__ = [
     "MoReMouseNet", "Dinov2Encoder", "ViTTinyEncoder", "TriplaneTransformer", "MultiHeadMLPField",
     "NeRFRenderer", "sample_triplanes", "trunc_exp", "ray_sphere_intersect", "sample_along_rays",
-    "composite_weights",
+    "composite_weights", "pixel_centers",
 ]

@@ -48,7 +48,8 @@ class NeRFRenderer(nn.Module):
         chunk_size: rays per batch element per field call (bounds memory at any resolution);
         normals: render normals by default (costly: one extra backward through the field);
         checkpoint: recompute each chunk in backward (bounds training memory; ignored with normals).
-    Stratified sampling is used in training mode, bin midpoints in eval mode.
+    Stratified sampling is used in training mode, bin midpoints in eval mode. Samples lie on the
+    ray segment inside the sphere (``Cameras.near``/``far`` are not used).
     """
 
     def __init__(self, radius: float = 0.87, num_samples: int = 128, density_bias: float = -1.0,
@@ -71,7 +72,8 @@ class NeRFRenderer(nn.Module):
         (``distance`` instead of ``depth``: camera z needs the cameras, see :meth:`forward`)."""
         normals = self.normals if normals is None else normals
         stratified = self.training if stratified is None else stratified
-        bg = torch.tensor(background_color(background or self.background), dtype=origins.dtype, device=origins.device)
+        bg = torch.tensor(background_color(self.background if background is None else background),
+                          dtype=origins.dtype, device=origins.device)
         t_near, t_far, hit = ray_sphere_intersect(origins, dirs, self.radius)
         t, delta = sample_along_rays(t_near, t_far, self.num_samples, stratified)  # (B, n, S)
         args = (triplanes, origins, dirs, t, delta, hit)
@@ -132,11 +134,13 @@ class NeRFRenderer(nn.Module):
             pixels = pixels.unsqueeze(0).expand(b, -1, -1, -1)
         if pixels is not None and (pixels.dim() != 4 or pixels.shape[:2] != (b, v) or pixels.shape[-1] != 2):
             raise ValueError(f"pixels must be (V,R,2) or (B,V,R,2) with B={b}, V={v}; got {tuple(pixels.shape)}")
-        rays = [c.to(triplanes.device, triplanes.dtype).pixel_rays(None if pixels is None else pixels[i])
+        # rays stay at least float32 when the triplanes are half precision (autocast)
+        dtype = torch.promote_types(triplanes.dtype, torch.float32)
+        rays = [c.to(triplanes.device, dtype).pixel_rays(None if pixels is None else pixels[i].to(dtype))
                 for i, c in enumerate(cams)]
         origins = torch.stack([r[0] for r in rays])  # (B, V, R, 3)
         dirs = torch.stack([r[1] for r in rays])
-        axis = torch.stack([c.R[:, 2].to(triplanes.device, triplanes.dtype) for c in cams])  # (B, V, 3) optical axes
+        axis = torch.stack([c.R[:, 2].to(triplanes.device, dtype) for c in cams])  # (B, V, 3) optical axes
         r = origins.shape[2]
         chunks: List[Dict[str, Tensor]] = []
         flat_o, flat_d = origins.reshape(b, v * r, 3), dirs.reshape(b, v * r, 3)

@@ -56,3 +56,12 @@ def composite_weights(sigma: Tensor, delta: Tensor) -> Tensor:
     tau = sigma * delta
     excl = torch.cat([torch.zeros_like(tau[..., :1]), torch.cumsum(tau[..., :-1], -1)], -1)  # depth in front
     return torch.exp(-excl) * (1 - torch.exp(-tau))
+
+
+def pixel_centers(index: Tensor, width: int) -> Tensor:
+    """Flat row-major pixel indices (...) -> pixel-centre coordinates (..., 2) = (x + 0.5, y + 0.5),
+    the ``pixels`` argument of the renderer. Gather targets with the same indices:
+    ``target.view(V, H * W, C)[v, index[v]]``."""
+    x = (index % width).to(torch.float32) + 0.5
+    y = torch.div(index, width, rounding_mode="floor").to(torch.float32) + 0.5
+    return torch.stack([x, y], -1)

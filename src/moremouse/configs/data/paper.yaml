@@ -5,6 +5,11 @@ defaults:
   - tiny
   - _self_
 generation:
+  source:
+    center: centroid    # `origin` reproduces the paper's placement with a body whose origin is mid-body (MAMMAL)
+  renderer:
+    name: mesh
+    soft_silhouette: true   # antialiased silhouettes (soft alpha mask)
   num_frames: 18000
   resolution: 800
   train:

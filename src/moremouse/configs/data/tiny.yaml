@@ -7,22 +7,23 @@ generation:
   source:
     name: mesh_body     # scene_source key
     background: white   # white | black | grey level | [r, g, b]
-    center: origin      # origin (body-model origin, paper) | centroid (vertex mean)
+    center: centroid    # centroid (vertex mean; the procedural model origin sits near the head, the tail would leave the frame) | origin (body-model origin, paper with MAMMAL)
   renderer:
     name: mesh
+    soft_silhouette: false  # the soft AA pass is ~half the CPU render time; paper.yaml turns it on
   num_frames: 300       # pose-sequence length: first third -> train, last third -> eval
   seed: 0               # view-set seeds derive from (seed, frame, set)
-  resolution: 96
+  resolution: 64        # measured: ~64 px x 8 views keeps the tiny set within minutes on 2 cores
   radius: 2.22
   fov_deg: 29.86
   train:
     max_frames: 100     # null = every frame of the first third
     sets_per_frame: 2
-    views_per_scene: 12
+    views_per_scene: 8
     include_poles: true # top-down and bottom-up views
     jitter: 0.0
   eval:
-    max_frames: 24
+    max_frames: 16
     views: [front, back, left, right]
   scenes_per_shard: 25
 # Generation engine: single (default), or lightning (Trainer.predict, one shard per batch, DDP ranks).

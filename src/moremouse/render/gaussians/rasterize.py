@@ -12,15 +12,13 @@ from .composite import composite_tiles
 from .projection import EPS2D, covariance_3d, project_gaussians
 
 
-def _tile_pixels(tiles: Tensor, tiles_x: int, per_image: int, tile_size: int, dtype: torch.dtype) -> Tensor:
-    """(T,) flat tile ids -> (T, tile_size², 2) pixel-centre coordinates, row-major inside the tile."""
+def _tile_grid(tiles: Tensor, tiles_x: int, per_image: int, tile_size: int, dtype: torch.dtype):
+    """(T,) flat tile ids -> pixel-centre xs (T,S) of the tile's columns and ys (T,S) of its rows."""
     local = tiles % per_image
-    ty, tx = local // tiles_x, local % tiles_x
     o = torch.arange(tile_size, device=tiles.device, dtype=dtype) + 0.5
-    oy, ox = torch.meshgrid(o, o, indexing="ij")
-    off = torch.stack([ox.reshape(-1), oy.reshape(-1)], -1)  # (P,2)
-    corner = torch.stack([tx, ty], -1).to(dtype) * tile_size  # (T,2)
-    return corner[:, None, :] + off[None]
+    xs = (local % tiles_x).to(dtype)[:, None] * tile_size + o
+    ys = (local // tiles_x).to(dtype)[:, None] * tile_size + o
+    return xs, ys
 
 
 def composite_background(colors: Tensor, alpha: Tensor, backgrounds: Optional[Tensor]) -> Tensor:
@@ -61,8 +59,8 @@ def rasterize_torch(means: Tensor, quats: Tensor, scales: Tensor, opacities: Ten
     for ch in bins.chunks:
         g = ch.gauss
         feats = torch.cat([colors[g % N], d_flat[g]], -1)  # (T,K,C+1): colour + depth channel
-        pix = _tile_pixels(ch.tiles, bins.tiles_x, per_image, tile_size, means.dtype)
-        out, acc = composite_tiles(pix, m_flat[g], c_flat[g], opacities[g % N], feats, r_flat[g],
+        xs, ys = _tile_grid(ch.tiles, bins.tiles_x, per_image, tile_size, means.dtype)
+        out, acc = composite_tiles(xs, ys, m_flat[g], c_flat[g], opacities[g % N], feats, r_flat[g],
                                    ch.pad, alpha_max)
         tiles.append(ch.tiles)
         pieces.append(torch.cat([out, acc[..., None]], -1))

@@ -34,7 +34,7 @@ def rasterize_bruteforce(means: Tensor, quats: Tensor, scales: Tensor, opacities
         d = pix[:, None, :] - m[None]  # (P,N,2)
         power = 0.5 * (con[:, 0] * d[..., 0] ** 2 + con[:, 2] * d[..., 1] ** 2) + con[:, 1] * d[..., 0] * d[..., 1]
         alpha = (opacities[order] * torch.exp(-power)).clamp_max(alpha_max)
-        keep = (power >= 0) & (alpha >= ALPHA_MIN) & (d[..., 0].abs() <= r) & (d[..., 1].abs() <= r)
+        keep = (alpha >= ALPHA_MIN) & (d[..., 0].abs() <= r) & (d[..., 1].abs() <= r)
         alpha = torch.where(keep, alpha, torch.zeros_like(alpha))
         one = torch.ones_like(alpha[:, :1])
         t_after = torch.cumprod(1 - alpha, -1)

@@ -56,34 +56,43 @@ def edge_neighbors(faces: Tensor) -> Tensor:
     return nb.view(nf, 3)
 
 
-def _window_faces(gbuf: Tensor, idx: Tensor, r: int) -> Tensor:
-    """Face ids (B,(2r+1)²) of the hard map in the window around pixels idx (B,3) (-1 empty)."""
+def _window_pairs(gbuf: Tensor, idx: Tensor, r: int):
+    """Unique (row, face) pairs: the faces visible in the (2r+1)² window around pixels idx (B,3)."""
     _, h, w = gbuf.shape
     d = torch.arange(-r, r + 1, device=gbuf.device)
     oy, ox = torch.meshgrid(d, d, indexing="ij")
     yy = (idx[:, 1:2] + oy.reshape(1, -1)).clamp(0, h - 1)
     xx = (idx[:, 2:3] + ox.reshape(1, -1)).clamp(0, w - 1)
-    return gbuf[idx[:, :1].expand_as(yy), yy, xx]
+    cand = gbuf[idx[:, :1].expand_as(yy), yy, xx]  # (B,K²)
+    rows = torch.arange(idx.shape[0], device=gbuf.device)[:, None].expand_as(cand)
+    ok = cand >= 0
+    return _unique_pairs(rows[ok], cand[ok])
 
 
-def _edges(xy_flat: Tensor, gfaces: Tensor, cand: Tensor, p: Tensor):
-    """Triangles (B,K,3,2) of candidate faces cand (B,K) (clamped >= 0), the distance (B,K,3) from
-    pixel centres p (B,2) to their edges i = (v_i, v_i+1) and the nearest edge points (B,K,3,2)."""
-    tri = xy_flat[gfaces[cand]]
-    dist, q = _segment_distance(p[:, None, None, :], tri, tri.roll(-1, dims=2))
+def _unique_pairs(rows: Tensor, faces: Tensor):
+    span = int(faces.max()) + 1 if faces.numel() else 1
+    key = torch.unique(rows * span + faces)  # windows overlap: most candidates repeat
+    return key // span, key % span
+
+
+def _edges(xy_flat: Tensor, gfaces: Tensor, faces: Tensor, p: Tensor):
+    """Triangles (P,3,2) of faces (P,), distances (P,3) from points p (P,2) to their edges
+    i = (v_i, v_i+1) and the nearest edge points (P,3,2)."""
+    tri = xy_flat[gfaces[faces]]
+    dist, q = _segment_distance(p[:, None, :], tri, tri.roll(-1, dims=1))
     return tri, dist, q
 
 
 @torch.no_grad()
-def _silhouette_edges(tri: Tensor, q: Tensor, cand: Tensor, cam: Tensor, area: Tensor, nbrs: Tensor,
+def _silhouette_edges(tri: Tensor, q: Tensor, faces: Tensor, cam: Tensor, area: Tensor, nbrs: Tensor,
                       hard: Tensor, pixel_center: float) -> Tensor:
-    """(B,K,3) bool: edge is a contour (the face across it faces the other way on screen, or there
+    """(P,3) bool: edge is a contour (the face across it faces the other way on screen, or there
     is none) and the pixel 1 px beyond it (at the nearest point q) is background."""
     nf = nbrs.shape[0]
-    nb = nbrs[cand % nf]  # (B,K,3)
-    gnb = (cand // nf)[..., None] * nf + nb.clamp_min(0)
-    contour = (nb < 0) | (torch.sign(area[gnb]) != torch.sign(area[cand])[..., None])
-    a, b, c = tri, tri.roll(-1, dims=2), tri.roll(-2, dims=2)
+    nb = nbrs[faces % nf]  # (P,3)
+    gnb = (faces // nf)[:, None] * nf + nb.clamp_min(0)
+    contour = (nb < 0) | (torch.sign(area[gnb]) != torch.sign(area[faces])[:, None])
+    a, b, c = tri, tri.roll(-1, dims=1), tri.roll(-2, dims=1)
     e = b - a
     nrm = torch.stack([e[..., 1], -e[..., 0]], -1)
     nrm = F.normalize(torch.where(((c - a) * nrm).sum(-1, keepdim=True) > 0, -nrm, nrm), dim=-1)
@@ -91,8 +100,13 @@ def _silhouette_edges(tri: Tensor, q: Tensor, cand: Tensor, cam: Tensor, area: T
     px, py = probe[..., 0], probe[..., 1]
     _, h, w = hard.shape
     inimg = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-    bg = ~hard[cam[:, None, None].expand_as(px), py.clamp(0, h - 1), px.clamp(0, w - 1)] | ~inimg
+    bg = ~hard[cam[:, None].expand_as(px), py.clamp(0, h - 1), px.clamp(0, w - 1)] | ~inimg
     return contour & bg
+
+
+def _row_min(values: Tensor, rows: Tensor, num_rows: int, big: float) -> Tensor:
+    """Per-row minimum (differentiable) of values (P,) grouped by rows (P,); ``big`` if empty."""
+    return values.new_full((num_rows,), big).scatter_reduce(0, rows, values, "amin", include_self=True)
 
 
 def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: float,
@@ -106,7 +120,7 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
     """
     if sigma <= 0:
         raise ValueError(f"soft_sigma must be > 0 pixels, got {sigma}")
-    n, h, w = gbuf.shape
+    n = gbuf.shape[0]
     r = max(1, math.ceil(3 * sigma))
     hard = gbuf >= 0
     m = hard[:, None].to(xy.dtype)
@@ -117,22 +131,22 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
     big = 1e4  # "no edge within reach": sigmoid saturates, gradient 0
 
     # outside band: distance to the nearest visible candidate triangle
-    oidx = (dil & ~hard).nonzero()
-    cand = _window_faces(gbuf, oidx, r)
-    valid = cand >= 0
-    cand = cand.clamp_min(0)
-    po = pixel_centers(oidx, pixel_center, xy.dtype)
-    tri, dist, q = _edges(xy_flat, gfaces, cand, po)
-    dmin = torch.where(valid, dist.amin(-1), torch.full_like(dist[..., 0], big))
-    dbest, arg = dmin.min(1)
-    alpha = alpha.index_put((oidx[:, 0], oidx[:, 1], oidx[:, 2]), torch.sigmoid(-dbest / sigma))
-    rows = torch.arange(oidx.shape[0], device=gbuf.device)
-    g = cand[rows, arg]
-    qn = q[rows, arg, dist[rows, arg].argmin(-1)]  # nearest point on the nearest face (Q,2)
-    wq = screen_barycentrics(tri[rows, arg], qn).clamp_min(0)
+    out_vis = dil & ~hard
+    oidx = out_vis.nonzero()
+    rows, fc = _window_pairs(gbuf, oidx, r)
+    tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_centers(oidx, pixel_center, xy.dtype)[rows])
+    dpair = dist.amin(-1)
+    dpix = _row_min(dpair, rows, oidx.shape[0], big)
+    alpha = alpha.index_put((oidx[:, 0], oidx[:, 1], oidx[:, 2]), torch.sigmoid(-dpix / sigma))
+    with torch.no_grad():  # one winning pair per pixel (ties -> last)
+        win = dpair == dpix[rows]
+        best = torch.full_like(dpix, -1, dtype=torch.long).scatter_reduce(
+            0, rows[win], torch.arange(rows.numel(), device=rows.device)[win], "amax")
+    g = fc[best]
+    qn = q[best, dist[best].argmin(-1)]  # nearest point on the nearest face (Q,2)
+    wq = screen_barycentrics(tri[best], qn).clamp_min(0)
     wq = wq / wq.sum(-1, keepdim=True).clamp_min(1e-12)
     bq, _ = perspective_correct(wq, z.reshape(-1)[gfaces[g]])
-    out_vis = dil & ~hard
 
     # inside band: distance to the nearest silhouette edge of the candidates or their neighbours
     # (the contour face next to a silhouette is often a sliver that covers no pixel centre)
@@ -140,21 +154,18 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
     if iidx.shape[0]:
         nf = gfaces.shape[0] // n
         nbrs = edge_neighbors(gfaces[:nf])
-        c0 = _window_faces(gbuf, iidx, r)
-        ok0 = c0 >= 0
-        c0 = c0.clamp_min(0)
-        nb = nbrs[c0 % nf]
-        c1 = ((c0 // nf)[..., None] * nf + nb.clamp_min(0)).flatten(1)
-        cand = torch.cat([c0, c1], 1)
-        valid = torch.cat([ok0, (ok0[..., None] & (nb >= 0)).flatten(1)], 1)
+        rows, fc = _window_pairs(gbuf, iidx, r)
+        nb = nbrs[fc % nf]
+        ok = nb >= 0
+        rows, fc = _unique_pairs(torch.cat([rows, rows[:, None].expand_as(nb)[ok]]),
+                                 torch.cat([fc, ((fc // nf)[:, None] * nf + nb)[ok]]))
         with torch.no_grad():
             xf = xy.detach().reshape(-1, 2)[gfaces]
             area = (xf[:, 1, 0] - xf[:, 0, 0]) * (xf[:, 2, 1] - xf[:, 0, 1]) \
                 - (xf[:, 2, 0] - xf[:, 0, 0]) * (xf[:, 1, 1] - xf[:, 0, 1])
-        tri, dist, q = _edges(xy_flat, gfaces, cand, pixel_centers(iidx, pixel_center, xy.dtype))
-        sil = _silhouette_edges(tri.detach(), q.detach(), cand, iidx[:, 0], area, nbrs, hard, pixel_center)
-        sil = sil & valid[..., None]
-        d_in = torch.where(sil, dist, torch.full_like(dist, big)).flatten(1).amin(1)
+        tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_centers(iidx, pixel_center, xy.dtype)[rows])
+        sil = _silhouette_edges(tri.detach(), q.detach(), fc, iidx[rows, 0], area, nbrs, hard, pixel_center)
+        d_in = _row_min(torch.where(sil, dist, torch.full_like(dist, big)).amin(-1), rows, iidx.shape[0], big)
         alpha = alpha.index_put((iidx[:, 0], iidx[:, 1], iidx[:, 2]), torch.sigmoid(d_in / sigma))
     # rows of (g, bq) follow out_vis.nonzero() (row-major), as oidx does
     return SoftCoverage(alpha, out_vis, g, bq)

@@ -1,0 +1,30 @@
+"""The interface every compared reconstruction method implements (registry kind ``baseline``)."""
+
+from __future__ import annotations
+
+from typing import Dict
+
+from torch import Tensor
+
+from ..cameras import Cameras
+
+
+class ReconstructionMethod:
+    """A single-image reconstruction method seen through its novel-view renders.
+
+    ``predict`` receives one preprocessed input view (as at inference: mask centroid at the image
+    centre, scale normalised — :func:`moremouse.data.preprocess_input`) and the cameras of the
+    views to synthesise, in the dense-view scene frame (mouse at the origin, mm / 180).
+    """
+
+    #: Short human-readable label for tables.
+    label: str = "method"
+
+    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
+        """Args:
+            input_rgb: (H,W,3) in [0,1]; input_mask: (H,W,1).
+            cameras: V target cameras.
+        Returns:
+            ``{"rgb": (V,H,W,3) in [0,1], "mask": (V,H,W,1) in [0,1]}`` (+ optional ``embedding``).
+        """
+        raise NotImplementedError(f"{type(self).__name__} must implement predict()")

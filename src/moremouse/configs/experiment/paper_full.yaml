@@ -1,0 +1,22 @@
+# @package _global_
+# Paper-scale MoReMouse (stage 1, NeRF): dinov2-base 378², triplane 3×64×64×512 → 3×80×128×128,
+# 12 layers, 12000 dense-view scenes of 64 views at 800², paper losses and schedule, DDP on GPUs.
+#   moremouse-train experiment=paper_full trainer.devices=8 model.encoder.pretrained=/path/to/dinov2-base
+# (several nodes: add trainer.num_nodes=N and launch with a Hydra launcher such as submitit,
+#  `-m hydra/launcher=submitit_slurm`, one task per GPU).
+defaults:
+  - override /model: paper
+  - override /data: paper
+  - override /optim: paper
+  - override /trainer: ddp
+  - override /body: mammal
+experiment_name: paper_full
+trainer:
+  max_epochs: 60            # NeRF stage: 60 epochs (paper)
+  max_steps: -1
+  val_check_interval: 1.0
+  check_val_every_n_epoch: 1
+checkpoint:
+  every_n_steps: 2000
+eval:
+  hull_resolution: 128

@@ -1,0 +1,34 @@
+# moremouse-train: the primary config. Experiments (configs/experiment/*.yaml) override it.
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - body: procedural
+  - pose_prior: default
+  - data: tiny
+  - model: tiny
+  - loss: paper
+  - optim: tiny
+  - trainer: tiny
+  - logger: csv
+  - experiment: null
+
+task_name: train
+experiment_name: custom
+seed: 42
+system: moremouse          # registry kind "system"
+ckpt_path: null            # a checkpoint of a previous run: resume it (optimizer, scheduler, step, RNG)
+checkpoint:
+  every_n_steps: 250
+  keep: -1                 # keep every periodic checkpoint (+ last.ckpt)
+final_eval: true           # evaluate on the held-out frames after training
+eval_baselines: [template] # trivial reference evaluated beside the model
+eval:
+  max_scenes: null         # null = all evaluation frames
+  hull_resolution: 96
+  hull_step: 0.5
+  input_fraction: ${data.sample.input_fraction}
+  seed: 0
+  lpips_trunk: null        # torchvision alexnet-owt-7be5be79.pth; null = $MOREMOUSE_LPIPS_TRUNK / torch hub cache
+  allow_random_lpips_trunk: false
+  preview_scenes: 4

@@ -1,0 +1,9 @@
+# Embedded default: CPU, a few minutes.
+defaults:
+  - default
+accelerator: cpu
+devices: 1
+max_steps: 1200
+check_val_every_n_epoch: null
+val_check_interval: 300
+log_every_n_steps: 10

@@ -1,0 +1,149 @@
+"""The MoReMouse LightningModule: image -> triplane LRM -> NeRF views, paper losses and schedule.
+
+Stage 1 of the paper (NeRF volume rendering). Each training sample is one scene of the dense-view
+dataset: a preprocessed input view and V target views with their cameras (see
+:class:`moremouse.data.dataset.DenseViewDataset`).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ..losses import CompositeLoss
+from ..metrics import psnr
+from ..models import MoReMouseNet
+from ..registry import register
+from ..utils.images import save_png, tile_grid
+from .optim import build_optimizer, build_scheduler
+from .rng import get_rng_state, set_rng_state
+from .targets import flatten_views, gather_pixels, resize_targets, sample_pixels, target_cameras
+
+log = logging.getLogger(__name__)
+
+
+def _plain(cfg: Any) -> Dict[str, Any]:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg or {})
+
+
+@register("system", "moremouse")
+class MoReMouseSystem(L.LightningModule):
+    """MoReMouse stage-1 training: triplane LRM + NeRF with the paper's composite loss.
+
+    Args:
+        model: ``configs/model/*.yaml`` node (encoder/decoder/field/renderer + render hints).
+        loss: ``configs/loss/*.yaml`` node (``terms`` with weights).
+        optim: ``{lr, weight_decay, betas, warmup_steps, total_steps, min_lr_ratio}``.
+        visuals: ``{out_dir, max_scenes}`` for validation image grids (None out_dir = no PNGs).
+    """
+
+    def __init__(self, model: Any, loss: Any, optim: Any, visuals: Optional[Any] = None) -> None:
+        super().__init__()
+        self.save_hyperparameters({"model": _plain(model), "loss": _plain(loss), "optim": _plain(optim),
+                                   "visuals": _plain(visuals)})
+        self.net = MoReMouseNet.from_config(model)
+        self.criterion = CompositeLoss.from_config(loss)
+        self.optim_cfg = _plain(optim)
+        self.visuals = _plain(visuals)
+        self.render_resolution = self.net.render_resolution
+        self.rays_per_view = self.net.rays_per_view
+        if self.rays_per_view and "lpips" in self.criterion.terms:
+            raise ValueError("model.rays_per_view renders random pixels, but LPIPS needs whole images: "
+                             "set model.rays_per_view=null or drop the lpips loss term (weight 0)")
+        self._val_batch: Optional[Dict[str, torch.Tensor]] = None
+        self._val_psnr: list = []
+
+    # -- forward ------------------------------------------------------------------------------
+    def forward(self, images: torch.Tensor, cameras, pixels: Optional[torch.Tensor] = None) -> Dict[str, torch.Tensor]:
+        """images (B,H,W,3) preprocessed inputs -> dict of (B,V,H,W,k) renders (see MoReMouseNet)."""
+        return self.net(images, cameras, pixels)
+
+    def _render_batch(self, batch: Dict[str, torch.Tensor], random_rays: bool):
+        """Predictions and matching targets, both {key: (B,V,h,w,C)}."""
+        tri = self.net.encode(batch["input_rgb"])
+        if random_rays:
+            b, v, h, w, _ = batch["target_rgb"].shape
+            pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), device=tri.device)
+            cams = target_cameras(batch)
+            pred = self.net.render(tri, cams, pix)
+            pred = {k: x.unsqueeze(3) for k, x in pred.items()}  # (B,V,n,1,C): an n×1 image per view
+            full = {k: batch[f"target_{k}"] for k in ("rgb", "mask", "depth", "embedding", "normal")
+                    if f"target_{k}" in batch}
+            target = gather_pixels(full, idx)
+        else:
+            cams = target_cameras(batch, self.render_resolution)
+            pred = self.net.render(tri, cams)
+            target = resize_targets(batch, self.render_resolution)
+        return pred, target
+
+    # -- steps --------------------------------------------------------------------------------
+    def training_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        pred, target = self._render_batch(batch, random_rays=bool(self.rays_per_view))
+        total, terms = self.criterion(flatten_views(pred), flatten_views(target))
+        bs = batch["input_rgb"].shape[0]
+        self.log("train/loss", total, prog_bar=True, batch_size=bs)
+        for k, val in terms.items():
+            if k != "total":
+                self.log(f"train/{k}", val, batch_size=bs)
+        return total
+
+    def validation_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> None:
+        pred, target = self._render_batch(batch, random_rays=False)
+        p, t = flatten_views(pred), flatten_views(target)
+        value = psnr(p["rgb"].clamp(0, 1), t["rgb"]).mean()
+        self._val_psnr.append(float(value))
+        self.log("val/psnr", value, prog_bar=True, batch_size=batch["input_rgb"].shape[0])
+        total, _ = self.criterion(p, t)
+        self.log("val/loss", total, batch_size=batch["input_rgb"].shape[0])
+        if batch_idx == 0:
+            self._val_batch = {"input": batch["input_rgb"].detach().cpu(),
+                               **{f"pred_{k}": pred[k].detach().cpu() for k in ("rgb", "embedding") if k in pred},
+                               **{f"gt_{k}": target[k].detach().cpu() for k in ("rgb", "embedding") if k in target}}
+
+    def on_validation_epoch_end(self) -> None:
+        out_dir = self.visuals.get("out_dir")
+        if self._val_batch is None or not out_dir or self.trainer.sanity_checking:
+            return
+        if self.trainer.is_global_zero:
+            path = Path(out_dir) / f"val_step{self.global_step:07d}.png"
+            save_png(path, validation_grid(self._val_batch, int(self.visuals.get("max_scenes", 4))))
+        self._val_batch = None
+
+    # -- optimisation -------------------------------------------------------------------------
+    def configure_optimizers(self):
+        o = self.optim_cfg
+        opt = build_optimizer(self.parameters(), lr=float(o.get("lr", 1e-5)), weight_decay=float(o.get("weight_decay", 0.05)),
+                              betas=o.get("betas", (0.9, 0.95)))
+        total = o.get("total_steps") or getattr(self.trainer, "max_steps", -1)
+        if not total or total < 0:
+            total = getattr(self.trainer, "estimated_stepping_batches", 1)
+        sched = build_scheduler(opt, int(o.get("warmup_steps", 3000)), int(total), float(o.get("min_lr_ratio", 0.0)))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # -- exact resume: RNG streams travel with the checkpoint ---------------------------------
+    def on_save_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
+        checkpoint["moremouse_rng"] = get_rng_state()
+
+    def on_load_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
+        set_rng_state(checkpoint.get("moremouse_rng"))
+
+
+def validation_grid(vb: Dict[str, torch.Tensor], max_scenes: int = 4):
+    """Rows per scene: input | predicted novel views | ground truth, then the same for the embedding."""
+    rows = []
+    n = min(max_scenes, vb["input"].shape[0])
+    for i in range(n):
+        row = [vb["input"][i]]
+        for key in ("rgb", "embedding"):
+            if f"pred_{key}" in vb and f"gt_{key}" in vb:
+                row += [x.clamp(0, 1) for x in vb[f"pred_{key}"][i]]
+                row += list(vb[f"gt_{key}"][i])
+        rows.append(row)
+    return tile_grid(rows)

@@ -1,0 +1,78 @@
+"""Training targets at the render resolution: camera batches, image resizing, random pixel batches."""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Tuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from ..cameras import Cameras
+from ..data.dataset import cameras_from_sample
+
+#: target_<field> of a dense-view sample -> key the loss terms read.
+TARGET_KEYS = {"rgb": "rgb", "mask": "mask", "depth": "depth", "embedding": "embedding", "normal": "normal"}
+
+
+def target_cameras(batch: Dict[str, Tensor], resolution: Optional[int] = None) -> List[Cameras]:
+    """B ``Cameras`` of V target views each, resized to ``resolution``² when given."""
+    b = batch["input_rgb"].shape[0]
+    cams = [cameras_from_sample(batch, "target", i) for i in range(b)]
+    if resolution is not None:
+        cams = [c.resized(resolution, resolution) for c in cams]
+    return cams
+
+
+def resize_targets(batch: Dict[str, Tensor], resolution: Optional[int]) -> Dict[str, Tensor]:
+    """target_* (B,V,H,W,C) -> {rgb, mask, depth, embedding, normal} at ``resolution``².
+
+    Colours and masks are area-averaged; depth is averaged over covered pixels only (mask-weighted)
+    so silhouettes do not blend object depth with the empty background's zeros.
+    """
+    out = {}
+    mask = batch["target_mask"]
+    b, v, h, w, _ = mask.shape
+    size = resolution or h
+
+    def area(x: Tensor) -> Tensor:
+        if size == h and size == w:
+            return x
+        y = F.interpolate(x.reshape(b * v, h, w, -1).permute(0, 3, 1, 2), size=(size, size), mode="area")
+        return y.permute(0, 2, 3, 1).reshape(b, v, size, size, -1)
+
+    m = area(mask)
+    for field, key in TARGET_KEYS.items():
+        name = f"target_{field}"
+        if name not in batch:
+            continue
+        if field == "depth":
+            out[key] = area(batch[name] * mask) / m.clamp_min(1e-6) * (m > 1e-6)
+        elif field == "mask":
+            out[key] = m
+        else:
+            out[key] = area(batch[name])
+    return out
+
+
+def sample_pixels(b: int, v: int, h: int, w: int, n: int, generator: Optional[torch.Generator] = None,
+                  device=None) -> Tuple[Tensor, Tensor]:
+    """n random pixels per view: (B,V,n,2) pixel-centre coordinates and (B,V,n) flat indices."""
+    idx = torch.randint(0, h * w, (b, v, n), generator=generator, device=device)
+    xy = torch.stack([(idx % w).float() + 0.5, (idx // w).float() + 0.5], -1)
+    return xy, idx
+
+
+def gather_pixels(images: Dict[str, Tensor], idx: Tensor) -> Dict[str, Tensor]:
+    """(B,V,H,W,C) images at flat pixel indices (B,V,n) -> (B,V,n,1,C) 'images' (n×1)."""
+    out = {}
+    for k, x in images.items():
+        b, v, h, w, c = x.shape
+        flat = x.reshape(b, v, h * w, c)
+        out[k] = torch.gather(flat, 2, idx.unsqueeze(-1).expand(-1, -1, -1, c)).unsqueeze(3)
+    return out
+
+
+def flatten_views(d: Dict[str, Tensor]) -> Dict[str, Tensor]:
+    """(B,V,H,W,C) -> (B·V,H,W,C) for every entry (loss terms and metrics see plain image batches)."""
+    return {k: x.reshape(-1, *x.shape[2:]) for k, x in d.items() if torch.is_tensor(x) and x.dim() == 5}
