@@ -93,7 +93,7 @@ def main() -> None:
     cases = [(10_000, 256)] if args.quick else [(10_000, 256), (10_000, 512), (50_000, 256), (50_000, 512)]
     results = []
     for n, res in cases:
-        results.append(run_case(n, res, 1 if args.quick else 3))
+        results.append(run_case(n, res, 1 if args.quick or n * res > 10_000 * 256 else 2))
         print(results[-1], flush=True)
     # Speed-up over the brute-force reference on a scene small enough for it (B·H·W·N floats).
     small = (2_000, 96)

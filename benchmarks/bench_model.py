@@ -26,6 +26,11 @@ from moremouse.models import MoReMouseNet
 CONFIGS = Path(__file__).resolve().parents[1] / "src" / "moremouse" / "configs" / "model"
 
 
+def log(msg: str) -> None:
+    """Progress on stderr, so a run cut short still shows how far it got."""
+    print(f"[bench_model {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
 def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
@@ -98,6 +103,7 @@ def bench_paper(device: str, layers: int, rays: int) -> dict:
     cfg.encoder.pretrained = None
     net = MoReMouseNet.from_config(cfg).to(device)
     params = net.num_parameters()
+    log(f"paper built: {params}")
     full_layers = len(net.decoder.blocks)
     net.decoder.blocks = net.decoder.blocks[:layers]
     s = cfg.encoder.image_size
@@ -110,6 +116,7 @@ def bench_paper(device: str, layers: int, rays: int) -> dict:
         t_dec = timed(lambda: net.decoder(tokens), device)
         tri = net.decoder(tokens)
         t_view = timed(lambda: net.render(tri, view), device)
+    log(f"paper inference: encoder {t_tok:.1f}s, decoder ({layers} layers) {t_dec:.1f}s, 64x64 view {t_view:.1f}s")
     opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=1e-5)
     cams = sphere_rig(1, resolution=int(cfg.render_resolution)).to(device)
     pix = torch.rand(1, rays, 2, device=device) * cams.width
@@ -141,6 +148,7 @@ def main(argv=None) -> None:
     torch.manual_seed(0)
     result = {"device": a.device, "torch_threads": torch.get_num_threads(), "tiny": bench_tiny(a.device, a.tiny_views)}
     if not a.skip_paper:
+        log(f"tiny: {json.dumps(result['tiny'])}")
         result["paper"] = bench_paper(a.device, a.paper_layers, a.paper_rays)
     print(json.dumps(result), flush=True)
 

@@ -11,9 +11,15 @@ import trimesh
 
 from moremouse.embedding import cached_embedding, compute_embedding, embedding_to_colors, geodesic_matrix
 from moremouse.embedding.geodesic import great_circle_distances
-from moremouse.embedding.mds import classical_mds, guttman_step, pair_stats
+from moremouse.embedding.mds import classical_mds, guttman_step, pair_stats, threads_for
 from moremouse.embedding.mesh import as_mesh_arrays, split_components
 from moremouse.registry import build
+
+
+@pytest.fixture(autouse=True)
+def _one_thread_for_small_meshes():
+    with threads_for(0):  # as compute_embedding does for small meshes
+        yield
 
 
 @pytest.fixture(scope="module")

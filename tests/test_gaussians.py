@@ -126,7 +126,13 @@ def test_gradcheck_float64():
         return out["colors"], out["alpha"], out["depth"]
 
     assert f(*params)[1].max() > 0.3
-    assert torch.autograd.gradcheck(f, params, eps=1e-6, atol=1e-5, rtol=1e-4)
+    # fast_mode checks random vector-Jacobian-vector products (the full Jacobian would need one
+    # backward pass per output pixel).
+    assert torch.autograd.gradcheck(f, params, eps=1e-6, atol=1e-5, rtol=1e-4, fast_mode=True)
+    # And the full Jacobian of a scalar projection of every output.
+    wts = [torch.rand_like(o, generator=torch.Generator().manual_seed(i)) for i, o in enumerate(f(*params))]
+    assert torch.autograd.gradcheck(lambda *p: sum((o * w).sum() for o, w in zip(f(*p), wts)), params,
+                                    eps=1e-6, atol=1e-5, rtol=1e-4)
 
 
 def test_degenerate_inputs_are_finite():

@@ -130,7 +130,8 @@ def test_near_plane_faces_are_dropped_without_nans():
     mesh = _mesh("icosphere")
     R, t = look_at(torch.tensor([[0.0, -0.7, 0.0]]), torch.zeros(3))  # camera inside the sphere shell
     K = torch.tensor([[[40.0, 0, 32], [0, 40.0, 32], [0, 0, 1]]])
-    cams = Cameras(K, R, t, 64, 64, near=0.05)
+    # strong distortion: vertices near/behind the camera project to huge or non-finite pixels
+    cams = Cameras(K, R, t, 64, 64, torch.tensor([[0.3, 0.1, 0.0, 0.0, 0.05]]), near=0.05)
     V = torch.tensor(mesh.vertices, dtype=torch.float32, requires_grad=True)
     out = MeshRenderer()(V, torch.tensor(mesh.faces), cams, vertex_colors=V)
     for k, v in out.items():
@@ -215,5 +216,6 @@ def test_cuda_matches_cpu():
     (gpu["rgb"].sum() + gpu["alpha"].sum()).backward()
     assert torch.isfinite(Vg.grad).all()
     agree = (gpu["face_id"].cpu() == cpu["face_id"]).float().mean()
-    assert agree > 0.995
-    assert torch.allclose(gpu["alpha"].cpu(), cpu["alpha"], atol=1e-3) or agree < 1
+    assert agree > 0.995  # float32 GEMMs differ slightly, so rare edge pixels may flip
+    assert float((gpu["alpha"].cpu() - cpu["alpha"]).abs().mean()) < 1e-2
+    assert float((gpu["depth"].cpu() - cpu["depth"]).abs().mean()) < 1e-2

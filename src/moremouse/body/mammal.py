@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
+import torch
 
 from ..registry import register
 from ..utils.paths import asset
@@ -151,6 +152,5 @@ class MammalMouse(ArticulatedBody):
                     keypoint_names=MOUSE22_NAMES, kp_vert=kp_v, kp_joint=kp_j,
                     groups=mammal_joint_groups(d["joint_names"]),
                     texture=load_texture(texture_path) if texture_path else None)
-        import torch
-
+        # θ replaces the rest rotations: the file's rotation vectors are the rest pose exactly
         self.rest_theta.copy_(torch.as_tensor(d["rest_rotvec"], dtype=torch.float32))

@@ -41,6 +41,9 @@ class SyntheticPosePrior:
     def __init__(self, body, seed: int = 0, fps: float = 100.0, arena_mm: float = 400.0):
         if fps <= 0 or arena_mm <= 100:
             raise ValueError(f"pose prior needs fps > 0 and arena_mm > 100, got fps={fps}, arena_mm={arena_mm}")
+        if not all(hasattr(body, a) for a in ("joint_groups", "world_transforms", "G_rest_inv", "rest_rot")):
+            raise ValueError(f"pose prior needs an ArticulatedBody (joint_groups, world_transforms, rest frames); "
+                             f"got {type(body).__name__}")
         self.body, self.seed, self.fps, self.arena_mm = body, int(seed), float(fps), float(arena_mm)
         self.groups = body.joint_groups()
         J = body.num_joints

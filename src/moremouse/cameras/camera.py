@@ -132,8 +132,10 @@ class Cameras:
             X: (P,3) shared points or (N,P,3) per-camera points.
             distort: apply the lens distortion model.
         Returns:
-            uv: (N,P,2) pixel coordinates (pixel centres at integer + 0.5 is *not* assumed:
-                OpenCV convention, the centre of the top-left pixel is (0, 0)).
+            uv: (N,P,2) continuous pixel coordinates. Every renderer in moremouse (mesh,
+                Gaussians, NeRF via :meth:`pixel_rays`) puts the centre of pixel (row i, col j)
+                at (j + 0.5, i + 0.5), as gsplat does; OpenCV calibrations put it at (j, i), a
+                half-pixel offset that is below the calibration error of real rigs.
             z: (N,P) depth along the optical axis.
         """
         Xc = self.world_to_camera(X)

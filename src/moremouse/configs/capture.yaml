@@ -28,6 +28,7 @@ pose_prior:
   seed: ${seed}
 renderer:
   name: mesh
+  soft_silhouette: false  # hard z-buffer masks: ~2x faster on CPU; paper preset turns antialiasing on
 
 preview:
   num_frames: 4

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -73,11 +73,17 @@ class DenseViewGenerator:
                 "seed": spec.seed, "cameras": cams.to_dict()}
         return {"key": spec.key, "meta": meta, "views": {k: v.numpy() for k, v in views.items()}}
 
-    def write(self, gid: int) -> dict:
-        """Render and write global shard ``gid`` (temp + rename; stale temps of it removed)."""
+    def write(self, gid: int, on_scene: Optional[Callable[[], None]] = None) -> dict:
+        """Render and write global shard ``gid`` (temp + rename; stale temps of it removed);
+        ``on_scene`` is called after each rendered scene (progress)."""
         split, j, specs = self.table[gid]
         remove_stale_temps(self.split_dir(split), j)
-        return write_shard(self.split_dir(split), j, [self.render(s) for s in specs])
+        scenes = []
+        for s in specs:
+            scenes.append(self.render(s))
+            if on_scene is not None:
+                on_scene()
+        return write_shard(self.split_dir(split), j, scenes)
 
     def run(self, shard_range: Optional[Sequence[int]] = None, progress: bool = True) -> Dict[str, Any]:
         """Write every pending shard in range; then the manifest if the whole dataset is done."""
@@ -89,8 +95,7 @@ class DenseViewGenerator:
         scenes = sum(len(self.table[g][2]) for g in todo)
         bar = tqdm(total=scenes, unit="scene", desc=f"dense-view -> {self.root.name}", disable=not progress)
         for g in todo:
-            self.write(g)
-            bar.update(len(self.table[g][2]))
+            self.write(g, on_scene=lambda: bar.update(1))
         bar.close()
         done = self.finalize()
         return {"root": str(self.root), "written_shards": len(todo), "skipped_shards": n_sel - len(todo),

@@ -17,7 +17,7 @@ from ..registry import build
 from ..utils.paths import atomic_path, cache_dir
 from .colors import embedding_to_colors
 from .geodesic import geodesic_matrix
-from .mds import classical_mds, pair_stats
+from .mds import classical_mds, pair_stats, threads_for
 from .mesh import as_mesh_arrays, split_components
 
 log = logging.getLogger(__name__)
@@ -93,15 +93,16 @@ def compute_embedding(vertices, faces, method: str = "heat", t_coef: float = 1.0
     comps = split_components(v, f)
     G = geodesic_matrix(v, f, method=method, t_coef=t_coef, components=comps, progress=_progress_logger())
     timings["geodesics"] = time.perf_counter() - t
-    t = time.perf_counter()
-    E0 = classical_mds(G, dim=dim, block=block)
-    timings["mds"] = time.perf_counter() - t
-    t = time.perf_counter()
-    E, history = objective.refine(E0, G)
-    timings["refine"] = time.perf_counter() - t
-    t = time.perf_counter()
-    stats = pair_stats(E, G, block)
-    timings["stats"] = time.perf_counter() - t
+    with threads_for(len(v)):
+        t = time.perf_counter()
+        E0 = classical_mds(G, dim=dim, block=block)
+        timings["mds"] = time.perf_counter() - t
+        t = time.perf_counter()
+        E, history = objective.refine(E0, G)
+        timings["refine"] = time.perf_counter() - t
+        t = time.perf_counter()
+        stats = pair_stats(E, G, block)
+        timings["stats"] = time.perf_counter() - t
     del G
     name = type(objective).__name__
     log.info("embedding (%d verts, %d components, %s): normalized stress %.4f, correlation %.4f, %s",

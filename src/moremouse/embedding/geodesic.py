@@ -4,10 +4,11 @@ Methods (per connected component; components are joined by Euclidean bridges, se
 
 * ``"heat"`` (default): the heat method of Crane et al. via potpourri3d
   (``MeshHeatMethodDistanceSolver``, intrinsic-Delaunay "robust" Laplacian, one prefactored
-  solve per source). About 1% mean error on a 642-vertex icosphere, smooth in the source.
+  solve per source). Mean relative error vs great circles: 1.7 % on a 642-vertex icosphere,
+  1.0 % on 2562 vertices (it converges with resolution).
 * ``"dijkstra"``: shortest paths along mesh edges (scipy.sparse.csgraph). Exact on the edge
-  graph but overestimates surface geodesics (zig-zag paths, several % on an icosphere);
-  about twice as fast.
+  graph but overestimates surface geodesics (zig-zag paths: 6.5-6.7 % on both icospheres above);
+  about 3x faster.
 
 The heat method is not exactly symmetric, so G is averaged with its transpose in place.
 """

@@ -8,8 +8,9 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Iterator, Optional, Tuple
 
 import numpy as np
 import torch
@@ -23,6 +24,25 @@ def as_tensor32(G) -> torch.Tensor:
     if G.dtype != np.float32:
         raise ValueError(f"distance matrix must be float32 (avoids full-size float64 copies), got {G.dtype}")
     return torch.from_numpy(G)
+
+
+#: Below this many vertices the pair loops run single-threaded: each BLAS call is then tiny and
+#: waking the thread pool costs far more than it saves (10-1000x slower on a busy 2-core machine).
+SMALL_PROBLEM = 2048
+
+
+@contextlib.contextmanager
+def threads_for(n: int) -> Iterator[None]:
+    """Run the enclosed torch work on one thread when ``n`` < :data:`SMALL_PROBLEM`."""
+    before = torch.get_num_threads()
+    if n >= SMALL_PROBLEM or before == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def classical_mds(G, dim: int = 3, block: int = 1024, seed: int = 0) -> np.ndarray:

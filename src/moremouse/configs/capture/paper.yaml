@@ -4,6 +4,8 @@ num_frames: 18000
 fps: 100
 image_size: null
 frames_per_call: 1
+renderer:
+  soft_silhouette: true
 preview:
   num_frames: 6
   tile_width: 192

@@ -10,7 +10,7 @@ from torch import Tensor
 from ...cameras import Cameras
 from ...registry import register
 from .interp import batch_attribute, interpolate, sample_texture, scatter_image, visible_samples
-from .project import batch_vertices, check_faces, flat_faces, project_to_screen
+from .project import batch_vertices, check_faces, face_valid, flat_faces, project_to_screen
 from .raster import rasterize
 from .shading import face_normals, vertex_normals
 from .soft import soft_coverage
@@ -86,7 +86,10 @@ class MeshRenderer:
         vis, g, bary, depth = visible_samples(xy, z, gfaces, gbuf, pc)
 
         if self.soft_silhouette:
-            sc = soft_coverage(xy, z, gfaces, gbuf, self.soft_sigma, pc)
+            with torch.no_grad():
+                fok = face_valid(z.reshape(-1)[gfaces], cameras.near, cameras.far) \
+                    & torch.isfinite(xy.reshape(-1, 2)[gfaces]).all(-1).all(-1)
+            sc = soft_coverage(xy, z, gfaces, gbuf, self.soft_sigma, pc, fok)
             alpha = sc.alpha
             all_vis = vis | sc.out_vis  # shading samples: covered pixels + outside AA band
             pix_lin = torch.cat([vis.reshape(-1).nonzero().squeeze(1), sc.out_vis.reshape(-1).nonzero().squeeze(1)])

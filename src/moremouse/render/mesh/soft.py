@@ -14,7 +14,7 @@ the silhouette (e.g. a limb over the body) stay hard.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import torch
 import torch.nn.functional as F
@@ -110,13 +110,15 @@ def _row_min(values: Tensor, rows: Tensor, num_rows: int, big: float) -> Tensor:
 
 
 def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: float,
-                  pixel_center: float = 0.5) -> SoftCoverage:
+                  pixel_center: float = 0.5, face_ok: Optional[Tensor] = None) -> SoftCoverage:
     """Soft silhouette of a hard rasterization.
 
     Args:
         xy: (N,V,2) projected vertices (differentiable); z: (N,V) depths;
         gfaces: (N*F,3) flat faces; gbuf: (N,H,W) flat face id map (-1 empty);
         sigma: softness in pixels (> 0).
+        face_ok: (N*F,) bool faces that may contribute edges (e.g. not clipped by the near plane;
+            default: finite screen coordinates). Visible faces are always ok.
     """
     if sigma <= 0:
         raise ValueError(f"soft_sigma must be > 0 pixels, got {sigma}")
@@ -156,9 +158,12 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
         nbrs = edge_neighbors(gfaces[:nf])
         rows, fc = _window_pairs(gbuf, iidx, r)
         nb = nbrs[fc % nf]
-        ok = nb >= 0
+        if face_ok is None:
+            face_ok = torch.isfinite(xy.detach().reshape(-1, 2)[gfaces]).all(-1).all(-1)
+        gnb = (fc // nf)[:, None] * nf + nb.clamp_min(0)
+        ok = (nb >= 0) & face_ok[gnb]  # neighbours of visible faces may be near-clipped garbage
         rows, fc = _unique_pairs(torch.cat([rows, rows[:, None].expand_as(nb)[ok]]),
-                                 torch.cat([fc, ((fc // nf)[:, None] * nf + nb)[ok]]))
+                                 torch.cat([fc, gnb[ok]]))
         with torch.no_grad():
             xf = xy.detach().reshape(-1, 2)[gfaces]
             area = (xf[:, 1, 0] - xf[:, 0, 0]) * (xf[:, 2, 1] - xf[:, 0, 1]) \

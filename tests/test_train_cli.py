@@ -1,0 +1,70 @@
+"""`moremouse-train experiment=smoke` end to end, and resuming it from a checkpoint."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+pytestmark = pytest.mark.slow
+
+
+def _train(tmp_path, run_dir, *overrides):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+    cmd = [sys.executable, "-m", "moremouse.cli.train", "experiment=smoke", f"hydra.run.dir={run_dir}", *overrides]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
+    return r
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("train")
+    run_dir = tmp / "run"
+    _train(tmp, run_dir)
+    return tmp, run_dir
+
+
+def test_outputs(smoke_run):
+    _, run = smoke_run
+    assert (run / "checkpoints" / "last.ckpt").is_file()
+    rows = list(csv.DictReader(open(run / "csv" / "version_0" / "metrics.csv")))
+    assert any(r.get("train/loss") for r in rows)
+    assert list((run / "val_images").glob("*.png"))
+    summary = json.loads((run / "eval" / "summary.json").read_text())
+    assert {"psnr", "ssim", "lpips", "iou"} <= set(summary)
+    assert summary["lpips"] is None and "alexnet" in summary["lpips_reason"].lower()
+    assert summary["psnr"] > 0 and 0 <= summary["iou"] <= 1
+    md = (run / "eval" / "summary.md").read_text()
+    assert "| moremouse |" in md and "| template |" in md
+
+
+def test_checkpoint_loads_weights_only(smoke_run):
+    _, run = smoke_run
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == 3
+    assert "moremouse_rng" in ckpt
+
+
+def test_resume_continues_same_run(smoke_run):
+    tmp, run = smoke_run
+    _train(tmp, tmp / "ignored", f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "trainer.max_steps=5",
+           "final_eval=false")
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == 5
+    # the resumed run appended to the same metrics file
+    rows = list(csv.DictReader(open(run / "csv" / "version_0" / "metrics.csv")))
+    steps = {int(r["step"]) for r in rows if r.get("train/loss")}
+    assert max(steps) >= 4
+
+
+def test_bad_override_is_one_clear_error(tmp_path):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.train", "experiment=smoke", "ckpt_path=/nonexistent.ckpt",
+                        f"hydra.run.dir={tmp_path / 'r'}"], capture_output=True, text=True, env=env)
+    assert r.returncode == 2
+    assert "ckpt_path not found" in r.stderr
+    assert "Traceback" not in r.stderr
