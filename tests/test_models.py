@@ -12,7 +12,7 @@ from torch import nn
 
 from moremouse.cameras import Cameras, look_at, sphere_rig
 from moremouse.models import (Dinov2Encoder, MoReMouseNet, MultiHeadMLPField, NeRFRenderer, TriplaneTransformer,
-                              ViTTinyEncoder, composite_weights, pixel_centers, ray_sphere_intersect,
+                              composite_weights, pixel_centers, ray_sphere_intersect,
                               sample_along_rays, sample_triplanes, trunc_exp)
 from moremouse.models.activations import TRUNC_EXP_MAX
 from moremouse.registry import build

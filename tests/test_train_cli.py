@@ -68,3 +68,19 @@ def test_bad_override_is_one_clear_error(tmp_path):
     assert r.returncode == 2
     assert "ckpt_path not found" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_eval_cli_on_checkpoint(smoke_run):
+    tmp, run = smoke_run
+    roots = list((tmp / "cache" / "data").glob("dense_view-*"))
+    assert len(roots) == 1
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp / "cache"))
+    out = tmp / "eval_cli"
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", f"ckpt={run / 'checkpoints' / 'last.ckpt'}",
+                        f"data_root={roots[0]}", f"out={out}", "eval.hull_resolution=24",
+                        "data.generation.resolution=32", f"hydra.run.dir={tmp / 'h'}"],
+                       capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
+    assert set(rows) == {"moremouse", "template"}
+    assert json.loads((out / "summary.json").read_text())["psnr"] == pytest.approx(float(rows["moremouse"]["psnr"]))

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 import lightning as L
-from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger(__name__)
@@ -49,6 +49,17 @@ def build_loggers(logger_cfg: Any, output_dir: str) -> List[Any]:
     return loggers
 
 
+class SaveLastOnTrainEnd(Callback):
+    """Write ``last.ckpt`` at the final step too (periodic checkpoints may not fall on it), so
+    ``ckpt_path=.../last.ckpt`` always resumes from where the run stopped."""
+
+    def __init__(self, dirpath: Path) -> None:
+        self.dirpath = Path(dirpath)
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        trainer.save_checkpoint(str(self.dirpath / "last.ckpt"))
+
+
 def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Trainer:
     tcfg = _as_dict(cfg.trainer)
     ckpt_cfg = _as_dict(cfg.get("checkpoint"))
@@ -58,6 +69,7 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
                         every_n_train_steps=int(ckpt_cfg.get("every_n_steps", 500)), save_last=True,
                         save_top_k=int(ckpt_cfg.get("keep", -1))),
         LearningRateMonitor(logging_interval="step"),
+        SaveLastOnTrainEnd(ckpt_dir),
         *extra_callbacks,
     ]
     if tcfg.get("enable_progress_bar", True):

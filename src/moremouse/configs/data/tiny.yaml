@@ -7,7 +7,9 @@ generation:
   source:
     name: mesh_body     # scene_source key
     background: white   # white | black | grey level | [r, g, b]
-    center: centroid    # centroid (vertex mean; the procedural model origin sits near the head, the tail would leave the frame) | origin (body-model origin, paper with MAMMAL)
+    center: centroid    # centroid (vertex mean) | origin (body-model origin, the paper's placement).
+                        # The procedural mesh reaches +0.70 units along +y (tail) from its origin, past
+                        # the 0.59-unit half-width of the frame at the origin: the centroid keeps it in view.
   renderer:
     name: mesh
     soft_silhouette: false  # the soft AA pass is ~half the CPU render time; paper.yaml turns it on

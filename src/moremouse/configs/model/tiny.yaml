@@ -35,6 +35,7 @@ renderer:
   chunk_size: 8192
   normals: false
   checkpoint: false
-# training hints for the system: render targets at 64^2, all rays of each view
+# training hints for the system: render target views at 64^2; train on 1024 random rays per view
+# (whole images, rays_per_view: null, are needed when the LPIPS term is on)
 render_resolution: 64
-rays_per_view: null
+rays_per_view: 1024

@@ -3,7 +3,7 @@ defaults:
   - default
 accelerator: cpu
 devices: 1
-max_steps: 1200
+max_steps: 1000
 check_val_every_n_epoch: null
-val_check_interval: 300
+val_check_interval: 250
 log_every_n_steps: 10

@@ -1,0 +1,79 @@
+"""``moremouse-eval``: compare reconstruction methods on the held-out evaluation set (paper Table 1).
+
+    moremouse-eval ckpt=RUN/checkpoints/last.ckpt                 # MoReMouse vs. the template reference
+    moremouse-eval ckpt=A.ckpt +methods.ablation='{name: moremouse, ckpt_path: B.ckpt}'
+    moremouse-eval data_root=/data/dense_view-xxxx ckpt=...        # an existing dataset folder
+
+Writes results.csv, results.md, results.png (bar chart), qualitative.png, summary.json/.md into
+``out`` (default: the Hydra run dir).
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+from pathlib import Path
+from typing import Any, Dict
+
+from omegaconf import DictConfig, OmegaConf
+
+from ._hydra import hydra_entry
+
+log = logging.getLogger("moremouse.eval")
+
+
+def build_methods(cfg: DictConfig) -> Dict[str, Any]:
+    """``methods`` mapping (+ the ``ckpt`` shorthand) -> {label: ReconstructionMethod}."""
+    from ..registry import REGISTRY, build_from_cfg
+
+    specs = OmegaConf.to_container(cfg.get("methods") or {}, resolve=True)
+    if cfg.get("ckpt"):
+        specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
+    if not specs:
+        raise ValueError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
+    context = {"body": OmegaConf.to_container(cfg.body, resolve=True),
+               "source": OmegaConf.to_container(cfg.data.generation.source, resolve=True),
+               "renderer": OmegaConf.to_container(cfg.data.generation.renderer, resolve=True)}
+    methods = {}
+    for label, spec in specs.items():
+        spec = dict(spec or {})
+        if "name" not in spec:
+            raise ValueError(f"method {label!r} needs a 'name' (baseline key; known: {', '.join(REGISTRY.keys('baseline'))})")
+        params = inspect.signature(REGISTRY.find("baseline", spec["name"])).parameters
+        extra = {k: v for k, v in context.items() if k in params and k not in spec}
+        methods[label] = build_from_cfg("baseline", spec, **extra)
+    return methods
+
+
+def run(cfg: DictConfig) -> Dict[str, Any]:
+    import torch
+
+    from ..data.generate import ensure_dataset
+    from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
+
+    methods = build_methods(cfg)
+    if cfg.get("data_root"):
+        root = Path(cfg.data_root)
+        if not (root / "manifest.json").is_file():
+            raise FileNotFoundError(f"data_root {root} has no manifest.json (not a dense-view dataset)")
+    else:
+        root, _ = ensure_dataset(cfg.data, cfg.body, cfg.pose_prior, str(cfg.paths.data_dir))
+    out = Path(cfg.get("out") or cfg.paths.output_dir)
+    with torch.no_grad():
+        results = evaluate_methods(methods, str(root), EvalConfig.from_any(cfg.eval), out_dir=out)
+    main = next(iter(methods))
+    paths = write_evaluation(results, out, main, {"data": str(root), "methods": ", ".join(methods)})
+    print(paths["md"].read_text())
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return results
+
+
+@hydra_entry("eval")
+def _eval(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+main = _eval
+
+if __name__ == "__main__":
+    main()

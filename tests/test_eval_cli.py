@@ -1,0 +1,32 @@
+"""`moremouse-eval` on a smoke checkpoint and the template baseline."""
+
+import csv
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+SMOKE_DATA = ["data.generation.num_frames=12", "data.generation.resolution=32", "data.generation.train.max_frames=2",
+              "data.generation.train.sets_per_frame=1", "data.generation.train.views_per_scene=4",
+              "data.generation.eval.max_frames=2", "data.generation.scenes_per_shard=2", "eval.hull_resolution=24"]
+
+
+def test_eval_template_only(tmp_path):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", *SMOKE_DATA, f"out={tmp_path / 'ev'}",
+                        f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = list(csv.DictReader(open(tmp_path / "ev" / "results.csv")))
+    assert [row["method"] for row in rows] == ["template"]
+    assert float(rows[0]["psnr"]) > 10 and 0 < float(rows[0]["iou"]) <= 1
+    assert (tmp_path / "ev" / "results.png").is_file() and (tmp_path / "ev" / "results.md").is_file()
+
+
+def test_eval_needs_methods(tmp_path):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", "~methods", f"hydra.run.dir={tmp_path / 'h'}"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "nothing to evaluate" in r.stderr
