@@ -14,14 +14,12 @@ import math
 import os
 import time
 
-import numpy as np
 import torch
 import torch.nn.functional as F
-from PIL import Image
 
 from moremouse.cameras import PAPER_MM_TO_UNIT, sphere_rig
 from moremouse.registry import build
-from moremouse.utils.paths import atomic_path
+from moremouse.utils.images import save_png, tile_grid
 
 
 def sample_surface(body, n: int, seed: int = 0):
@@ -72,10 +70,7 @@ def main() -> None:
         img = torch.cat(imgs)  # (64,H,W,3)
     dt = time.perf_counter() - t0
     H, W = img.shape[1:3]
-    grid = img.reshape(8, 8, H, W, 3).permute(0, 2, 1, 3, 4).reshape(8 * H, 8 * W, 3)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with atomic_path(args.out) as tmp:
-        Image.fromarray((grid.clamp(0, 1).numpy() * 255 + 0.5).astype(np.uint8)).save(tmp, format="PNG")
+    save_png(args.out, tile_grid([list(img[r:r + 8]) for r in range(0, 64, 8)], pad=0))
     print(f"{n} Gaussians, 64 views at {W}x{H} in {dt:.1f}s -> {args.out}")
 
 

@@ -3,11 +3,23 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import pytest
 import torch
 
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread for a module of many small ops: OpenMP spin-waits on a shared, loaded
+    2-core box cost more than they gain. Use with ``pytestmark = pytest.mark.usefixtures("one_thread")``."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="session")
@@ -18,6 +30,15 @@ def assets_root():
     if root is None:
         pytest.skip("real assets not found (set MOREMOUSE_ASSETS or provide ../shared/assets)")
     return root
+
+
+def pip_install_target(src, target, what: str):
+    """``pip install --no-deps --target target src`` (no network needed); fail the test with pip's stderr."""
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                        "--target", str(target), str(src)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.fail(f"{what} failed:\n{r.stderr[-3000:]}")
+    return target
 
 
 def require_asset(rel: str):

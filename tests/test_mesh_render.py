@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import torch
 import trimesh
 
 from moremouse.cameras import Cameras, look_at, sphere_rig
-from moremouse.registry import build, build_from_cfg
+from moremouse.registry import build_from_cfg
 from moremouse.render.mesh import MeshRenderer, rasterize, sample_texture
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Many small ops: OpenMP spin-waits on a shared, loaded 2-core box cost more than they gain."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _mesh(kind: str) -> trimesh.Trimesh:

@@ -19,12 +19,7 @@ from moremouse.render.mesh import MeshRenderer
 BASE = "real/markerless_mouse_1/frame0_mammal"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _dilate(m: torch.Tensor, rad: int) -> torch.Tensor:

@@ -12,12 +12,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    target = tmp_path_factory.mktemp("wheel_site")
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                        "--target", str(target), str(ROOT)], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.fail(f"non-editable pip install failed:\n{r.stderr[-3000:]}")
-    return target
+    from conftest import pip_install_target
+
+    return pip_install_target(ROOT, tmp_path_factory.mktemp("wheel_site"), "non-editable pip install")
 
 
 @pytest.mark.parametrize("module", ["train", "capture", "embed", "render", "evaluate"])

@@ -12,13 +12,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory):
-    target = tmp_path_factory.mktemp("site")
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                        "--target", str(target), str(ROOT / "plugins" / "moremouse-ring-rig")],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.fail(f"pip install of the example plugin failed:\n{r.stderr[-2000:]}")
-    return target
+    from conftest import pip_install_target
+
+    return pip_install_target(ROOT / "plugins" / "moremouse-ring-rig", tmp_path_factory.mktemp("site"),
+                              "pip install of the example plugin")
 
 
 def _env(extra):

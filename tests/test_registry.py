@@ -84,3 +84,23 @@ def test_every_kind_listed_by_cli():
                          check=True).stdout
     for kind in KINDS:
         assert f"{kind}:" in out
+
+
+def test_load_leaves_heavy_dependencies_unimported():
+    code = ("import sys; from moremouse.registry import REGISTRY; REGISTRY.load(); "
+            "print(' '.join(m for m in ('lightning', 'torchmetrics', 'torchvision', 'transformers', 'lpips', "
+            "'gsplat', 'skimage', 'potpourri3d', 'scipy', 'trimesh') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == ""
+
+
+def test_deferred_builtins_register_their_keys():
+    from moremouse.registry import DEFERRED_BUILTINS
+
+    for kind, name in DEFERRED_BUILTINS:
+        obj = REGISTRY.find(kind, name)
+        assert REGISTRY.entries(kind)[kind][name].obj is obj
+        assert REGISTRY.entries(kind)[kind][name].origin == "builtin"
+    with pytest.raises(RegistryError) as ei:
+        REGISTRY.find("system", "no_such_system")
+    assert "moremouse" in str(ei.value)

@@ -55,10 +55,10 @@ def test_resume_continues_same_run(smoke_run):
            "final_eval=false")
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert ckpt["global_step"] == 5
-    # the resumed run appended to the same metrics file
-    rows = list(csv.DictReader(open(run / "csv" / "version_0" / "metrics.csv")))
-    steps = {int(r["step"]) for r in rows if r.get("train/loss")}
-    assert max(steps) >= 4
+    # the resumed run logs into the same run folder, next to (not over) the first part's metrics
+    first = {int(r["step"]) for r in csv.DictReader(open(run / "csv" / "version_0" / "metrics.csv")) if r.get("train/loss")}
+    second = {int(r["step"]) for r in csv.DictReader(open(run / "csv" / "version_1" / "metrics.csv")) if r.get("train/loss")}
+    assert max(first) <= 2 and min(second) >= 3 and max(second) == 4
 
 
 def test_bad_override_is_one_clear_error(tmp_path):

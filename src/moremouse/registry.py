@@ -2,7 +2,9 @@
 
 Built-in components register themselves when their sub-package is imported; ``find`` imports the
 built-in sub-packages and the ``moremouse.plugins`` entry points on first use, so configs can name
-any component by key without importing code.
+any component by key without importing code. Components whose module pulls in Lightning (seconds of
+import time) are listed in ``DEFERRED_BUILTINS`` and imported only when that key is looked up or the
+kind is listed.
 
 Example::
 
@@ -16,7 +18,6 @@ from __future__ import annotations
 
 import importlib
 import logging
-import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional
 
@@ -54,8 +55,14 @@ BUILTIN_PACKAGES = (
     "moremouse.metrics",
     "moremouse.baselines",
     "moremouse.avatar",
-    "moremouse.systems",
 )
+
+#: (kind, key) -> module that registers it; imported on first lookup instead of by ``load`` because
+#: the module imports Lightning, which dominates start-up time of every CLI and first ``build``.
+DEFERRED_BUILTINS = {
+    ("dataset", "dense_view_datamodule"): "moremouse.data.datamodule",
+    ("system", "moremouse"): "moremouse.systems",
+}
 
 ENTRY_POINT_GROUP = "moremouse.plugins"
 
@@ -121,8 +128,10 @@ class Registry:
         self._check_kind(kind)
         self.load()
         table = self._entries[kind]
+        if name not in table and (kind, name) in DEFERRED_BUILTINS:
+            self._import_deferred([(kind, name)])
         if name not in table:
-            known = ", ".join(sorted(table)) or "(none)"
+            known = ", ".join(sorted(set(table) | {k for kd, k in DEFERRED_BUILTINS if kd == kind})) or "(none)"
             raise RegistryError(f"unknown {kind} {name!r}; known {kind} keys: {known}")
         return table[name].obj
 
@@ -133,6 +142,8 @@ class Registry:
         self.load()
         if kind is not None:
             self._check_kind(kind)
+        self._import_deferred([kk for kk in DEFERRED_BUILTINS if kind is None or kk[0] == kind])
+        if kind is not None:
             return {kind: dict(self._entries[kind])}
         return {k: dict(v) for k, v in self._entries.items()}
 
@@ -156,6 +167,19 @@ class Registry:
             self._loaded = True
         finally:
             self._loading = False
+
+    def _import_deferred(self, keys: List[tuple]) -> None:
+        """Import the modules of the deferred built-ins ``keys`` that are not registered yet."""
+        if self is not REGISTRY:  # built-in modules register into the process-wide registry only
+            return
+        for kind, name in keys:
+            if name in self._entries[kind]:
+                continue
+            module = DEFERRED_BUILTINS[(kind, name)]
+            importlib.import_module(module)
+            if name not in self._entries[kind]:
+                raise RegistryError(f"{module} was imported but did not register {kind} {name!r} "
+                                    "(DEFERRED_BUILTINS in moremouse/registry.py is out of date)")
 
     def load_plugins(self) -> None:
         from importlib.metadata import entry_points
@@ -197,11 +221,9 @@ def build_from_cfg(kind: str, cfg: Any, **extra: Any) -> Any:
 
     Only the registry key selects code: ``_target_`` or import paths are refused.
     """
-    from omegaconf import DictConfig, OmegaConf
+    from .utils.config import plain_dict
 
-    if isinstance(cfg, DictConfig):
-        cfg = OmegaConf.to_container(cfg, resolve=True)
-    cfg = dict(cfg or {})
+    cfg = plain_dict(cfg)
     if "_target_" in cfg:
         raise RegistryError(f"{kind} config may not use _target_ (configs name components by registry key)")
     if "name" not in cfg:
@@ -211,5 +233,6 @@ def build_from_cfg(kind: str, cfg: Any, **extra: Any) -> Any:
     return build(kind, name, **cfg)
 
 
-__all__ = ["KINDS", "REGISTRY", "Registry", "RegistryError", "register", "find", "build", "build_from_cfg"]
+__all__ = ["KINDS", "DEFERRED_BUILTINS", "REGISTRY", "Registry", "RegistryError", "register", "find", "build",
+           "build_from_cfg"]
 

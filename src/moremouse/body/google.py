@@ -19,6 +19,7 @@ from typing import Optional
 import numpy as np
 
 from ..registry import register
+from ..utils.obj import read_obj_mesh
 from ..utils.paths import asset
 from .articulated import ArticulatedBody
 from .keypoints import MOUSE22_NAMES
@@ -37,25 +38,6 @@ KEYPOINT_JOINTS = {
     "left_foot": ["LeftAnkle"], "left_knee": ["LeftLeg"], "left_hip": ["LeftHip"],
     "right_foot": ["RightAnkle"], "right_knee": ["RightLeg"], "right_hip": ["RightHip"],
 }  # "nose" is the most anterior vertex
-
-
-def _read_obj(path: Path):
-    if not path.is_file():
-        raise FileNotFoundError(f"Google mouse mesh not found: {path} (expected an OBJ with v/f lines)")
-    v, f = [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
-        parts = line.split()
-        try:
-            if parts and parts[0] == "v":
-                v.append([float(x) for x in parts[1:4]])
-            elif parts and parts[0] == "f":
-                f.append([int(x.split("/")[0]) - 1 for x in parts[1:4]])
-        except ValueError as exc:
-            raise ValueError(f"{path}:{ln}: malformed line {line!r}") from exc
-    v, f = np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(v):
-        raise ValueError(f"{path}: expected triangle faces indexing {len(v)} vertices")
-    return v, f
 
 
 def _read_bones(path: Path):
@@ -83,7 +65,8 @@ class GoogleMouse(ArticulatedBody):
     def __init__(self, model_dir: Optional[str] = None, texture_size: int = 512, seed: int = 0):
         super().__init__()
         root = Path(model_dir) if model_dir else asset("other/google_mouse_pose_analysis")
-        v, f = _read_obj(root / "simplified_skin_yf_zu.obj")
+        mesh = read_obj_mesh(root / "simplified_skin_yf_zu.obj", dtype=np.float64, what="Google mouse mesh")
+        v, f = mesh["vertices"], mesh["faces"]
         names, parents, pos = _read_bones(root / "bone_config_world.csv")
         wpath = root / "vertex_weights_simplified_skin.csv"
         if not wpath.is_file():

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from ..registry import register
 from .base import PoseParams, apply_global
@@ -94,6 +93,8 @@ class SyntheticPosePrior:
 
     def deltas_to_theta(self, D: np.ndarray) -> np.ndarray:
         """(T,J,3) canonical deltas -> (T,J,3) model θ: R_local = Pᵀ·exp(δ)·P·R_rest, P = parent rest frame."""
+        from scipy.spatial.transform import Rotation  # scipy imports lazily: registry load stays fast
+
         T, J = D.shape[:2]
         Dm = Rotation.from_rotvec(D.reshape(-1, 3)).as_matrix().reshape(T, J, 3, 3)
         Rl = np.matmul(np.matmul(self._P.transpose(0, 2, 1)[None], Dm), (self._P @ self._rest_rot)[None])
@@ -106,6 +107,8 @@ class SyntheticPosePrior:
 
     def sample_sequence(self, num_frames: int) -> PoseParams:
         """T frames of Ψ (float32): θ (T,J,3), bones zero, yaw-only r, t inside the arena, s = 1."""
+        from scipy.spatial.transform import Rotation
+
         c = self.sample_controls(num_frames)
         T = int(num_frames)
         ref = self.body.rest_vertices

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter, zoom
-from scipy.spatial import cKDTree
 
 FUR_RGB = np.array([0.045, 0.040, 0.038])  # near-black fur
 SKIN_RGB = np.array([0.78, 0.52, 0.50])  # pink ears / paws / tail / snout
@@ -12,6 +10,8 @@ SKIN_RGB = np.array([0.78, 0.52, 0.50])  # pink ears / paws / tail / snout
 
 def fur_noise(size: int, seed: int = 0) -> np.ndarray:
     """(size,size) multi-scale noise in about [-1,1] (fine hair streaks + coarse patches)."""
+    from scipy.ndimage import gaussian_filter  # scipy imports lazily: registry load stays fast
+
     rng = np.random.default_rng(seed)
     fine = gaussian_filter(rng.standard_normal((size, size)), sigma=(0.6, 2.0), mode="wrap")
     coarse = gaussian_filter(rng.standard_normal((size, size)), sigma=size / 24, mode="wrap")
@@ -28,6 +28,9 @@ def fur_texture(uvs: np.ndarray, pink_per_uv: np.ndarray, size: int = 512, seed:
     Each texel takes the pinkness of its nearest UV sample (smoothed), so the same generator
     works for any UV atlas.
     """
+    from scipy.ndimage import gaussian_filter, zoom
+    from scipy.spatial import cKDTree
+
     uvs = np.asarray(uvs, dtype=np.float64)
     pink = np.asarray(pink_per_uv, dtype=np.float64)
     if uvs.ndim != 2 or uvs.shape[1] != 2 or len(pink) != len(uvs):

@@ -21,6 +21,7 @@ from typing import Dict, Iterable, List, Optional, Sequence
 import numpy as np
 from PIL import Image
 
+from ..utils.images import save_png
 from ..utils.paths import atomic_path
 
 FORMAT_NAME = "moremouse-capture"
@@ -33,27 +34,21 @@ PREVIEW_PNG = "preview.png"
 FRAME_DIRS = ("images", "masks", "params", "done")
 
 
+def _top_file(name: str) -> property:
+    """Read-only ``CaptureLayout`` attribute: path of the top-level file ``name``."""
+    return property(lambda self: self.root / name, doc=f"CAPTURE/{name}")
+
+
 class CaptureLayout:
     """Paths inside one capture folder. Pure path logic, no I/O."""
 
+    capture_json = _top_file(CAPTURE_JSON)
+    cameras_json = _top_file(CAMERAS_JSON)
+    mesh_npz = _top_file(MESH_NPZ)
+    preview_png = _top_file(PREVIEW_PNG)
+
     def __init__(self, root: os.PathLike) -> None:
         self.root = Path(root)
-
-    @property
-    def capture_json(self) -> Path:
-        return self.root / CAPTURE_JSON
-
-    @property
-    def cameras_json(self) -> Path:
-        return self.root / CAMERAS_JSON
-
-    @property
-    def mesh_npz(self) -> Path:
-        return self.root / MESH_NPZ
-
-    @property
-    def preview_png(self) -> Path:
-        return self.root / PREVIEW_PNG
 
     def image(self, cam: str, frame: int) -> Path:
         return self.root / "images" / cam / f"{frame:06d}.png"
@@ -104,22 +99,13 @@ class CaptureLayout:
 
 
 # -- atomic writers ---------------------------------------------------------------------------
-def _to_uint8(img: np.ndarray) -> np.ndarray:
-    img = np.asarray(img)
-    if img.dtype == np.uint8:
-        return img
-    return (np.clip(img.astype(np.float32), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+#: PNG compression of per-frame capture images and masks (level 1: much faster, slightly larger).
+PNG_COMPRESS_LEVEL = 1
 
 
 def write_png(path: os.PathLike, img: np.ndarray) -> None:
     """Write (H,W,3) RGB or (H,W)/(H,W,1) gray, uint8 or float in [0,1], atomically."""
-    arr = _to_uint8(img)
-    if arr.ndim == 3 and arr.shape[-1] == 1:
-        arr = arr[..., 0]
-    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[-1] != 3):
-        raise ValueError(f"write_png {path}: expected (H,W,3) or (H,W[,1]) image, got {arr.shape}")
-    with atomic_path(path, ".png") as tmp:
-        Image.fromarray(arr).save(tmp, format="PNG", compress_level=1)
+    save_png(path, img, keep_gray=True, compress_level=PNG_COMPRESS_LEVEL)
 
 
 def write_npz(path: os.PathLike, arrays: Dict[str, np.ndarray]) -> None:

@@ -6,8 +6,8 @@ import os
 from typing import Optional
 
 import numpy as np
-from PIL import Image
 
+from ..utils.images import tile_grid
 from .layout import write_png
 from .loader import CaptureSequence
 
@@ -23,15 +23,8 @@ def contact_sheet(seq: CaptureSequence, num_frames: int = 4, tile_width: int = 1
     W, H = seq.cameras.width, seq.cameras.height
     tw = min(tile_width, W)
     th = max(1, round(H * tw / W))
-    C = seq.num_cameras
-    sheet = np.full((len(rows) * (th + pad) + pad, C * (tw + pad) + pad, 3), 255, np.uint8)
-    for r, i in enumerate(rows):
-        imgs = (seq.frame(int(i))["images"].numpy() * 255 + 0.5).astype(np.uint8)
-        for c in range(C):
-            tile = np.asarray(Image.fromarray(imgs[c]).resize((tw, th), Image.BILINEAR))
-            y, x = pad + r * (th + pad), pad + c * (tw + pad)
-            sheet[y:y + th, x:x + tw] = tile
-    return sheet
+    frames = [list(seq.frame(int(i))["images"]) for i in rows]  # each (C,H,W,3) -> C tiles
+    return tile_grid(frames, pad=pad, size=(th, tw), resample="bilinear")
 
 
 def write_preview(seq: CaptureSequence, path: Optional[os.PathLike] = None, **kw) -> str:

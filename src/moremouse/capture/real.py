@@ -16,12 +16,13 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Optional
 
 import numpy as np
 import torch
 
 from ..cameras import Cameras, read_dannce_json
+from ..utils.obj import read_obj_mesh
 from ..utils.paths import asset
 from .layout import read_png
 from .writer import CaptureWriter
@@ -29,35 +30,6 @@ from .writer import CaptureWriter
 MOUSE1 = "real/markerless_mouse_1"
 FRAME0 = f"{MOUSE1}/frame0_mammal"
 TILE_SIZE = (640, 569)
-
-
-def read_obj_mesh(path: os.PathLike) -> Dict[str, np.ndarray]:
-    """Vertices (V,3), faces (F,3) and, when present, uvs (T,2) / uv_faces (F,3) of a triangle OBJ,
-    with the file's own vertex order (no welding or splitting, unlike mesh libraries)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"mesh file not found: {path}")
-    v, vt, f, ft = [], [], [], []
-    with open(path) as fh:
-        for line in fh:
-            if line.startswith("v "):
-                v.append(line.split()[1:4])
-            elif line.startswith("vt "):
-                vt.append(line.split()[1:3])
-            elif line.startswith("f "):
-                corners = [c.split("/") for c in line.split()[1:]]
-                if len(corners) != 3:
-                    raise ValueError(f"{path}: only triangle faces are supported, got {len(corners)} corners")
-                f.append([int(c[0]) for c in corners])
-                if all(len(c) > 1 and c[1] for c in corners):
-                    ft.append([int(c[1]) for c in corners])
-    if not v or not f:
-        raise ValueError(f"{path}: expected 'v' and 'f' lines of a triangle OBJ")
-    out = {"vertices": np.asarray(v, np.float32), "faces": np.asarray(f, np.int64) - 1}
-    if vt and len(ft) == len(f):
-        out["uvs"] = np.asarray(vt, np.float32)
-        out["uv_faces"] = np.asarray(ft, np.int64) - 1
-    return out
 
 
 def frame0_cameras(assets_root: Optional[os.PathLike] = None) -> Cameras:

@@ -21,10 +21,11 @@ log = logging.getLogger("moremouse.render")
 
 
 def render_dataset(cfg: DictConfig) -> dict:
-    from ..data.generate import DenseViewGenerator, dataset_root, to_dict
+    from ..data.generate import DenseViewGenerator, dataset_root
+    from ..utils.config import plain_dict
 
-    data = to_dict(cfg.data)
-    body, prior = to_dict(cfg.body), to_dict(cfg.pose_prior)
+    data = plain_dict(cfg.data)
+    body, prior = plain_dict(cfg.body), plain_dict(cfg.pose_prior)
     root = Path(data["root"]) if data.get("root") else dataset_root(str(cfg.paths.data_dir), data["generation"],
                                                                      body, prior)
     gen = DenseViewGenerator(data["generation"], body, prior, root)

@@ -53,7 +53,8 @@ def run(cfg: DictConfig) -> dict:
     dm.prepare_data()
     log.info("dense-view dataset ready at %s (%.1f s)", dm.root, time.perf_counter() - t0)
     system = build("system", cfg.system, model=cfg.model, loss=cfg.loss, optim=cfg.optim,
-                   visuals={"out_dir": str(run_dir / "val_images"), "max_scenes": 4})
+                   visuals={"out_dir": str(run_dir / "val_images"), "max_scenes": 4},
+                   fg_ray_fraction=float(cfg.get("fg_ray_fraction", 0.5)))
     n_params = system.net.num_parameters()
     log.info("model parameters: %s", n_params)
     trainer = build_trainer(cfg, str(run_dir))

@@ -14,7 +14,8 @@ from torch.utils.data import DataLoader
 
 from ..registry import register
 from .dataset import DenseViewDataset, collate_scenes
-from .generate import dataset_root, ensure_dataset, to_dict
+from ..utils.config import plain_dict
+from .generate import dataset_root, ensure_dataset
 
 
 @register("dataset", "dense_view_datamodule")
@@ -24,7 +25,7 @@ class DenseViewDataModule(L.LightningDataModule):
 
     def __init__(self, data: Any, body: Any, pose_prior: Any, data_dir: str, progress: bool = True) -> None:
         super().__init__()
-        self.data, self.body, self.pose_prior = to_dict(data), to_dict(body), to_dict(pose_prior)
+        self.data, self.body, self.pose_prior = plain_dict(data), plain_dict(body), plain_dict(pose_prior)
         self.data_dir, self.progress = data_dir, progress
         self.sample = dict(self.data.get("sample") or {})
         self.loader = dict(self.data.get("loader") or {})

@@ -11,16 +11,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
-from omegaconf import DictConfig, OmegaConf
 
+from ..utils.config import plain_dict
 from .plan import SPLITS, SceneSpec, config_hash, plan_scenes, scene_cameras, select_range, shard_table
 from .shards import FORMAT, read_shard_index, remove_stale_temps, shard_complete, write_manifest, write_shard
-
-
-def to_dict(cfg: Any) -> Dict[str, Any]:
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True)
-    return dict(cfg or {})
 
 
 def dataset_root(data_dir: str, generation: Dict[str, Any], body: Dict[str, Any], pose_prior: Dict[str, Any]) -> Path:
@@ -41,7 +35,7 @@ class DenseViewGenerator:
 
     def __init__(self, generation: Any, body: Any, pose_prior: Any, root: Path, source=None,
                  device: Optional[str] = None) -> None:
-        self.gen, self.body_cfg, self.prior_cfg = to_dict(generation), to_dict(body), to_dict(pose_prior)
+        self.gen, self.body_cfg, self.prior_cfg = plain_dict(generation), plain_dict(body), plain_dict(pose_prior)
         self.root = Path(root)
         self._source = source
         self.device = device
@@ -141,10 +135,10 @@ def ensure_dataset(data: Any, body: Any, pose_prior: Any, data_dir: Optional[str
     """Root of the dataset described by ``data`` (generating it first if incomplete).
 
     Returns (root, run stats or None when the manifest already existed)."""
-    data = to_dict(data)
+    data = plain_dict(data)
     gen = data["generation"]
-    root = Path(data["root"]) if data.get("root") else dataset_root(data_dir or ".", gen, to_dict(body),
-                                                                    to_dict(pose_prior))
+    root = Path(data["root"]) if data.get("root") else dataset_root(data_dir or ".", gen, plain_dict(body),
+                                                                    plain_dict(pose_prior))
     if (root / "manifest.json").is_file():
         return root, None
     stats = DenseViewGenerator(gen, body, pose_prior, root).run(progress=progress)

@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from PIL import Image
 
-from ..utils.paths import atomic_path
+from ..utils.images import save_png
 from .shards import ShardReader
 
 
@@ -43,6 +42,5 @@ def write_preview(path: Path, reader: ShardReader, num_scenes: int = 4) -> Path:
     """Write the PNG grid of the first ``num_scenes`` scenes atomically."""
     n = min(int(num_scenes), len(reader))
     grid = preview_rows(reader, np.linspace(0, len(reader) - 1, n).round().astype(int).tolist())
-    with atomic_path(path) as tmp:
-        Image.fromarray(np.clip(grid * 255 + 0.5, 0, 255).astype(np.uint8)).save(tmp, format="PNG")
+    save_png(path, grid)
     return Path(path)

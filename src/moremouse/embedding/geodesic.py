@@ -20,8 +20,6 @@ import time
 from typing import Callable, List, Optional, Sequence
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
 
 from .mesh import Component, as_mesh_arrays, split_components
 
@@ -44,6 +42,8 @@ class _RowSolver:
             self.kind = "heat"
             self.solver = pp3d.MeshHeatMethodDistanceSolver(verts, faces, t_coef=t_coef, use_robust=True)
         else:
+            import scipy.sparse as sp  # scipy imports lazily: registry load stays fast
+
             self.kind = "dijkstra"
             e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
             w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
@@ -55,6 +55,8 @@ class _RowSolver:
             return np.zeros((len(idx), self.n))
         if self.kind == "heat":
             return np.stack([self.solver.compute_distance(int(i)) for i in idx])
+        from scipy.sparse import csgraph
+
         return csgraph.dijkstra(self.graph, directed=False, indices=idx)
 
 

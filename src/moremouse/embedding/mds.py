@@ -14,7 +14,6 @@ from typing import Iterator, Optional, Tuple
 
 import numpy as np
 import torch
-from scipy.sparse.linalg import LinearOperator, eigsh
 
 
 def as_tensor32(G) -> torch.Tensor:
@@ -68,6 +67,8 @@ def classical_mds(G, dim: int = 3, block: int = 1024, seed: int = 0) -> np.ndarr
             Y[i0:i0 + block] = ((Gb * Gb) @ Xc).double()
         Y = Y.numpy()
         return -0.5 * (Y - Y.mean(0, keepdims=True))
+
+    from scipy.sparse.linalg import LinearOperator, eigsh  # lazily: registry load stays fast
 
     op = LinearOperator((n, n), matvec=lambda x: matmat(x)[:, 0], matmat=matmat, dtype=np.float64)
     v0 = np.random.default_rng(seed).standard_normal(n)  # fixed start -> reproducible result

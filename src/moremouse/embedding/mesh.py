@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Tuple
+from typing import TYPE_CHECKING, List, Tuple
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 def as_mesh_arrays(vertices, faces) -> Tuple[np.ndarray, np.ndarray]:
@@ -43,6 +43,8 @@ def as_mesh_arrays(vertices, faces) -> Tuple[np.ndarray, np.ndarray]:
 
 def vertex_adjacency(num_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
     """Symmetric (V,V) sparse matrix of mesh edges (value 1)."""
+    import scipy.sparse as sp  # scipy imports lazily: registry load stays fast
+
     i = faces[:, [0, 1, 2]].ravel()
     j = faces[:, [1, 2, 0]].ravel()
     a = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(num_vertices, num_vertices)).tocsr()
@@ -73,6 +75,9 @@ def split_components(vertices: np.ndarray, faces: np.ndarray) -> List[Component]
 
     Vertices referenced by no face become single-vertex components (bridged like the others).
     """
+    from scipy.sparse import csgraph
+    from scipy.spatial import cKDTree
+
     n = len(vertices)
     ncomp, labels = csgraph.connected_components(vertex_adjacency(n, faces), directed=False)
     sizes = np.bincount(labels, minlength=ncomp)

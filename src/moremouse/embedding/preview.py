@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils.paths import atomic_path
+from ..utils.images import save_png, tile_grid
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +42,8 @@ def render_views(vertices, faces, colors, size: int = 384, background=(0, 0, 0))
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-12)
     fcol = c[f].mean(1)  # (F,3) flat colour per face
-    canvas = Image.new("RGB", (3 * size, size), tuple(background))
-    for k, (_, look, right, up) in enumerate(VIEWS):
+    views = []
+    for _, look, right, up in VIEWS:
         img = Image.new("RGB", (size, size), tuple(background))
         draw = ImageDraw.Draw(img)
         px = (0.5 + 0.5 * (tri @ right) / half) * (size - 1)
@@ -53,8 +53,8 @@ def render_views(vertices, faces, colors, size: int = 384, background=(0, 0, 0))
         rgb = np.clip(fcol * shade[:, None] * 255.0, 0, 255).astype(np.uint8)
         for i in np.argsort(-depth):
             draw.polygon([(px[i, 0], py[i, 0]), (px[i, 1], py[i, 1]), (px[i, 2], py[i, 2])], fill=tuple(rgb[i]))
-        canvas.paste(img, (k * size, 0))
-    return canvas
+        views.append(np.asarray(img))
+    return Image.fromarray(tile_grid([views], pad=0), "RGB")
 
 
 def render_views_mesh_renderer(vertices, faces, colors, size: int = 384):
@@ -77,8 +77,7 @@ def render_views_mesh_renderer(vertices, faces, colors, size: int = 384):
                                     vertex_colors=torch.as_tensor(np.asarray(colors), dtype=torch.float32))
     shade = 0.45 + 0.55 * (out["normal"] * dirs[:, None, None, :]).sum(-1, keepdim=True).abs()
     rgb = (out["rgb"] * torch.where(out["mask"] > 0, shade, torch.ones_like(shade))).clamp(0, 1)
-    strip = (rgb.permute(1, 0, 2, 3).reshape(size, len(VIEWS) * size, 3) * 255).round().byte().numpy()
-    return Image.fromarray(strip, "RGB")
+    return Image.fromarray(tile_grid([list(rgb)], pad=0), "RGB")
 
 
 def save_preview(path, vertices, faces, colors, size: int = 384, renderer: str = "pil") -> Path:
@@ -96,6 +95,5 @@ def save_preview(path, vertices, faces, colors, size: int = 384, renderer: str =
             log.warning("mesh renderer unavailable (%s); using the PIL preview", exc)
     if img is None:
         img = render_views(vertices, faces, colors, size=size)
-    with atomic_path(path, suffix=".png") as tmp:
-        img.save(tmp, format="PNG")
+    save_png(path, np.asarray(img))
     return path

@@ -38,11 +38,9 @@ class EvalConfig:
 
     @classmethod
     def from_any(cls, cfg: Any) -> "EvalConfig":
-        from omegaconf import DictConfig, OmegaConf
+        from ..utils.config import plain_dict
 
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-        d = dict(cfg or {})
+        d = plain_dict(cfg)
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"eval config: unknown keys {sorted(unknown)}; known {sorted(cls.__dataclass_fields__)}")

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 from typing import Any, Dict, Mapping, Optional, Tuple
 
-import torch
 from torch import Tensor, nn
 
 from ..registry import build
+from ..utils.config import plain_dict
 
 
 class CompositeLoss(nn.Module):
@@ -49,11 +49,7 @@ class CompositeLoss(nn.Module):
     @classmethod
     def from_config(cls, cfg: Any) -> "CompositeLoss":
         """Accept a DictConfig / dict with a ``terms`` mapping, or the mapping itself."""
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-        cfg = dict(cfg or {})
+        cfg = plain_dict(cfg)
         return cls(cfg["terms"] if "terms" in cfg else cfg)
 
     @property

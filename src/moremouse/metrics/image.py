@@ -17,7 +17,6 @@ from typing import Dict, Optional, Sequence
 
 import torch
 from torch import Tensor
-from torchmetrics.functional.image import peak_signal_noise_ratio, structural_similarity_index_measure
 
 from ..losses.lpips_net import LpipsHandle
 from ..registry import register
@@ -37,6 +36,8 @@ def _bchw(x: Tensor) -> Tensor:
 def psnr(pred: Tensor, target: Tensor) -> Tensor:
     """(B,H,W,C) x2 -> (B,) PSNR in dB (data range 1)."""
     _check_images(pred, target, "psnr")
+    from torchmetrics.functional.image import peak_signal_noise_ratio  # torchmetrics pulls in torchvision: slow
+
     return peak_signal_noise_ratio(_bchw(pred), _bchw(target), data_range=1.0, reduction="none", dim=(1, 2, 3))
 
 
@@ -46,6 +47,8 @@ def ssim(pred: Tensor, target: Tensor) -> Tensor:
     _check_images(pred, target, "ssim")
     if min(pred.shape[1:3]) < 11:
         raise ValueError(f"ssim: images must be at least 11x11 (Gaussian window), got {tuple(pred.shape[1:3])}")
+    from torchmetrics.functional.image import structural_similarity_index_measure
+
     out = structural_similarity_index_measure(_bchw(pred), _bchw(target), data_range=1.0, reduction="none")
     return out.reshape(-1)
 

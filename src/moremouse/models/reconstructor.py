@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Dict, Mapping, Optional
 
-from omegaconf import DictConfig, OmegaConf
 from torch import Tensor, nn
 
 from ..registry import build_from_cfg
+from ..utils.config import plain_dict
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
@@ -32,10 +32,10 @@ class MoReMouseNet(nn.Module):
                  rays_per_view: Optional[int] = None):
         super().__init__()
         self.encoder = build_from_cfg("encoder", encoder)
-        dec = _plain(decoder)
+        dec = plain_dict(decoder)
         dec.setdefault("cross_attention_dim", self.encoder.out_dim)
         self.decoder = build_from_cfg("triplane_decoder", dec)
-        fld = _plain(field)
+        fld = plain_dict(field)
         fld.setdefault("in_channels", self.decoder.out_channels)
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
@@ -44,7 +44,7 @@ class MoReMouseNet(nn.Module):
     @classmethod
     def from_config(cls, cfg: Any, **overrides: Any) -> "MoReMouseNet":
         """Build from a ``model/*.yaml`` node (DictConfig or dict); unknown keys are an error."""
-        d = _plain(cfg)
+        d = plain_dict(cfg)
         d.update(overrides)
         unknown = set(d) - {"encoder", "decoder", "field", "renderer", *HINT_KEYS}
         if unknown:
@@ -86,12 +86,6 @@ class MoReMouseNet(nn.Module):
             counts[name] = sum(p.numel() for p in ps if p.requires_grad or not trainable_only)
         counts["total"] = sum(counts.values())
         return counts
-
-
-def _plain(cfg: Any) -> Dict[str, Any]:
-    if isinstance(cfg, DictConfig):
-        return dict(OmegaConf.to_container(cfg, resolve=True))  # type: ignore[arg-type]
-    return dict(cfg or {})
 
 
 __all__ = ["MoReMouseNet", "HINT_KEYS"]

@@ -9,21 +9,19 @@ from typing import Any, Dict, List
 
 import lightning as L
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
+
+from ..utils.config import plain_dict as _as_dict
 
 log = logging.getLogger(__name__)
 
 
-def _as_dict(node: Any) -> Dict[str, Any]:
-    if node is None:
-        return {}
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
-    return dict(node)
+def build_loggers(logger_cfg: Any, output_dir: str, resume: bool = False) -> List[Any]:
+    """``logger`` group: a mapping of logger entries, each ``{name: csv|tensorboard|wandb, ...}``.
 
-
-def build_loggers(logger_cfg: Any, output_dir: str) -> List[Any]:
-    """``logger`` group: a mapping of logger entries, each ``{name: csv|tensorboard|wandb, ...}``."""
+    A fresh run logs to ``version_0``; a resumed run to the next free version, because Lightning's
+    CSV logger deletes an existing metrics file and the first part of the run must not be lost."""
+    default_version = None if resume else 0
     loggers = []
     for entry in _as_dict(logger_cfg).values():
         entry = dict(entry)
@@ -32,11 +30,12 @@ def build_loggers(logger_cfg: Any, output_dir: str) -> List[Any]:
         if kind == "csv":
             from lightning.pytorch.loggers import CSVLogger
 
-            loggers.append(CSVLogger(save_dir=save_dir, name="csv", version=entry.pop("version", 0)))
+            loggers.append(CSVLogger(save_dir=save_dir, name="csv", version=entry.pop("version", default_version)))
         elif kind == "tensorboard":
             from lightning.pytorch.loggers import TensorBoardLogger
 
-            loggers.append(TensorBoardLogger(save_dir=save_dir, name="tensorboard", version=entry.pop("version", 0)))
+            loggers.append(TensorBoardLogger(save_dir=save_dir, name="tensorboard",
+                                                 version=entry.pop("version", default_version)))
         elif kind == "wandb":
             from lightning.pytorch.loggers import WandbLogger
 
@@ -57,7 +56,7 @@ class SaveLastOnTrainEnd(Callback):
         self.dirpath = Path(dirpath)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        trainer.save_checkpoint(str(self.dirpath / "last.ckpt"))
+        trainer.save_checkpoint(str(self.dirpath / "last.ckpt"), weights_only=False)  # full state: resumable
 
 
 def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Trainer:
@@ -76,5 +75,5 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
         callbacks.append(TQDMProgressBar(refresh_rate=int(tcfg.pop("progress_refresh_rate", 10))))
     else:
         tcfg.pop("progress_refresh_rate", None)
-    loggers = build_loggers(cfg.get("logger"), output_dir)
+    loggers = build_loggers(cfg.get("logger"), output_dir, resume=bool(cfg.get("ckpt_path")))
     return L.Trainer(default_root_dir=output_dir, logger=loggers or False, callbacks=callbacks, **tcfg)

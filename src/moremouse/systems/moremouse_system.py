@@ -13,24 +13,18 @@ from typing import Any, Dict, Optional
 
 import lightning as L
 import torch
-from omegaconf import DictConfig, OmegaConf
 
 from ..losses import CompositeLoss
 from ..metrics import psnr
 from ..models import MoReMouseNet
 from ..registry import register
+from ..utils.config import plain_dict as _plain
 from ..utils.images import save_png, tile_grid
 from .optim import build_optimizer, build_scheduler
 from .rng import get_rng_state, set_rng_state
 from .targets import flatten_views, gather_pixels, resize_targets, sample_pixels, target_cameras
 
 log = logging.getLogger(__name__)
-
-
-def _plain(cfg: Any) -> Dict[str, Any]:
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    return dict(cfg or {})
 
 
 @register("system", "moremouse")
@@ -42,12 +36,16 @@ class MoReMouseSystem(L.LightningModule):
         loss: ``configs/loss/*.yaml`` node (``terms`` with weights).
         optim: ``{lr, weight_decay, betas, warmup_steps, total_steps, min_lr_ratio}``.
         visuals: ``{out_dir, max_scenes}`` for validation image grids (None out_dir = no PNGs).
+        fg_ray_fraction: with random-ray training, the share of rays drawn from the target
+            silhouettes (dilated by 2 px); the rest is uniform over the image.
     """
 
-    def __init__(self, model: Any, loss: Any, optim: Any, visuals: Optional[Any] = None) -> None:
+    def __init__(self, model: Any, loss: Any, optim: Any, visuals: Optional[Any] = None,
+                 fg_ray_fraction: float = 0.5) -> None:
         super().__init__()
         self.save_hyperparameters({"model": _plain(model), "loss": _plain(loss), "optim": _plain(optim),
-                                   "visuals": _plain(visuals)})
+                                   "visuals": _plain(visuals), "fg_ray_fraction": fg_ray_fraction})
+        self.fg_ray_fraction = float(fg_ray_fraction)
         self.net = MoReMouseNet.from_config(model)
         self.criterion = CompositeLoss.from_config(loss)
         self.optim_cfg = _plain(optim)
@@ -70,7 +68,8 @@ class MoReMouseSystem(L.LightningModule):
         tri = self.net.encode(batch["input_rgb"])
         if random_rays:
             b, v, h, w, _ = batch["target_rgb"].shape
-            pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), device=tri.device)
+            pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), device=tri.device,
+                                     mask=batch["target_mask"], fg_fraction=self.fg_ray_fraction)
             cams = target_cameras(batch)
             pred = self.net.render(tri, cams, pix)
             pred = {k: x.unsqueeze(3) for k, x in pred.items()}  # (B,V,n,1,C): an n×1 image per view

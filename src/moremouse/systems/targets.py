@@ -56,9 +56,25 @@ def resize_targets(batch: Dict[str, Tensor], resolution: Optional[int]) -> Dict[
 
 
 def sample_pixels(b: int, v: int, h: int, w: int, n: int, generator: Optional[torch.Generator] = None,
-                  device=None) -> Tuple[Tensor, Tensor]:
-    """n random pixels per view: (B,V,n,2) pixel-centre coordinates and (B,V,n) flat indices."""
-    idx = torch.randint(0, h * w, (b, v, n), generator=generator, device=device)
+                  device=None, mask: Optional[Tensor] = None, fg_fraction: float = 0.0,
+                  dilate: int = 2) -> Tuple[Tensor, Tensor]:
+    """n random pixels per view: (B,V,n,2) pixel-centre coordinates and (B,V,n) flat indices.
+
+    With a target ``mask`` (B,V,H,W,1) and ``fg_fraction`` > 0, that fraction of the draws comes
+    from the (dilated) silhouette: the mouse covers a small part of each view, and uniform rays
+    spend most of the step on empty background.
+    """
+    if mask is None or fg_fraction <= 0:
+        idx = torch.randint(0, h * w, (b, v, n), generator=generator, device=device)
+    else:
+        m = mask.reshape(b * v, 1, h, w).float()
+        if dilate > 0:
+            m = F.max_pool2d(m, 2 * dilate + 1, stride=1, padding=dilate)
+        m = (m.reshape(b * v, h * w) > 0.5).float()
+        uniform = torch.full_like(m, 1.0 / (h * w))
+        fg = m / m.sum(-1, keepdim=True).clamp_min(1.0)
+        weights = (1 - fg_fraction) * uniform + fg_fraction * torch.where(m.sum(-1, keepdim=True) > 0, fg, uniform)
+        idx = torch.multinomial(weights, n, replacement=True, generator=generator).reshape(b, v, n)
     xy = torch.stack([(idx % w).float() + 0.5, (idx // w).float() + 0.5], -1)
     return xy, idx
 

@@ -13,7 +13,8 @@ generation:
   renderer:
     name: mesh
     soft_silhouette: false  # the soft AA pass is ~half the CPU render time; paper.yaml turns it on
-  num_frames: 300       # pose-sequence length: first third -> train, last third -> eval
+  num_frames: 3000      # 30 s at 100 fps: first third -> train, last third -> eval (evenly subsampled
+                        # below), so train and eval poses come from different stretches of behaviour
   seed: 0               # view-set seeds derive from (seed, frame, set)
   resolution: 64        # measured: ~64 px x 8 views keeps the tiny set within minutes on 2 cores
   radius: 2.22

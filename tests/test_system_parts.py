@@ -1,0 +1,76 @@
+"""Unit tests of the training plumbing: pixel sampling, target resizing, LR schedule, RNG state."""
+
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from moremouse.systems.optim import warmup_cosine_lambda
+from moremouse.systems.rng import get_rng_state, set_rng_state
+from moremouse.systems.targets import flatten_views, gather_pixels, resize_targets, sample_pixels
+
+
+def test_sample_pixels_foreground_fraction():
+    mask = torch.zeros(2, 3, 32, 32, 1)
+    mask[..., 10:14, 10:14, :] = 1.0
+    g = torch.Generator().manual_seed(0)
+    xy, idx = sample_pixels(2, 3, 32, 32, 4000, generator=g, mask=mask, fg_fraction=0.5, dilate=0)
+    assert xy.shape == (2, 3, 4000, 2) and idx.shape == (2, 3, 4000)
+    inside = mask.reshape(2, 3, -1, 1).squeeze(-1).gather(2, idx)
+    frac = float(inside.mean())
+    expected = 0.5 + 0.5 * 16 / 1024  # half from the mask + the uniform half's share
+    assert abs(frac - expected) < 0.03
+    # pixel centres: x = col + 0.5, y = row + 0.5
+    assert torch.allclose(xy[..., 0], (idx % 32).float() + 0.5) and torch.allclose(xy[..., 1], (idx // 32).float() + 0.5)
+
+
+def test_sample_pixels_uniform_and_empty_mask():
+    empty = torch.zeros(1, 1, 8, 8, 1)
+    _, idx = sample_pixels(1, 1, 8, 8, 500, mask=empty, fg_fraction=0.9, generator=torch.Generator().manual_seed(1))
+    assert idx.min() >= 0 and idx.max() < 64 and len(idx.unique()) > 40  # falls back to uniform
+
+
+def test_gather_matches_indexing():
+    img = torch.rand(2, 2, 5, 6, 3)
+    idx = torch.randint(0, 30, (2, 2, 7))
+    out = gather_pixels({"rgb": img}, idx)["rgb"]
+    assert out.shape == (2, 2, 7, 1, 3)
+    b, v, k = 1, 0, 3
+    i = int(idx[b, v, k])
+    assert torch.equal(out[b, v, k, 0], img[b, v, i // 6, i % 6])
+
+
+def test_resize_targets_keeps_object_depth():
+    b, v, h = 1, 1, 8
+    mask = torch.zeros(b, v, h, h, 1)
+    mask[..., :4, :, :] = 1
+    depth = mask * 2.0
+    batch = {"target_mask": mask, "target_depth": depth, "target_rgb": torch.rand(b, v, h, h, 3)}
+    out = resize_targets(batch, 4)
+    assert out["rgb"].shape == (1, 1, 4, 4, 3)
+    covered = out["mask"] > 0
+    assert torch.allclose(out["depth"][covered], torch.tensor(2.0))  # no blending with background zeros
+    assert (out["depth"][~covered] == 0).all()
+    assert flatten_views(out)["rgb"].shape == (1, 4, 4, 3)
+
+
+def test_warmup_cosine():
+    f = warmup_cosine_lambda(10, 110, min_ratio=0.1)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    assert f(60) == pytest.approx(0.1 + 0.9 * 0.5)
+    assert f(110) == pytest.approx(0.1) and f(500) == pytest.approx(0.1)
+    vals = [f(s) for s in range(10, 110)]
+    assert all(a >= b for a, b in zip(vals, vals[1:]))
+
+
+def test_rng_roundtrip_is_weights_only_safe(tmp_path):
+    torch.manual_seed(3)
+    np.random.seed(3)
+    random.seed(3)
+    state = get_rng_state()
+    torch.save({"rng": state}, tmp_path / "s.pt")
+    a = (torch.rand(3), np.random.rand(3), random.random())
+    set_rng_state(torch.load(tmp_path / "s.pt", weights_only=True)["rng"])
+    b = (torch.rand(3), np.random.rand(3), random.random())
+    assert torch.equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2]
