@@ -49,3 +49,10 @@ def require_asset(rel: str):
     if root is None or not (root / rel).exists():
         pytest.skip(f"asset {rel} not available (set MOREMOUSE_ASSETS)")
     return root / rel
+
+
+@pytest.fixture(scope="session")
+def shared_cache(tmp_path_factory):
+    """One moremouse cache (body meshes, embeddings, dense-view data) for the CLI integration
+    tests, so the smoke dataset and the procedural mouse's embedding are computed once."""
+    return tmp_path_factory.mktemp("moremouse_cache")

@@ -14,8 +14,8 @@ SMOKE_DATA = ["data.generation.num_frames=12", "data.generation.resolution=32", 
               "data.generation.eval.max_frames=2", "data.generation.scenes_per_shard=2", "eval.hull_resolution=24"]
 
 
-def test_eval_template_only(tmp_path):
-    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+def test_eval_template_only(tmp_path, shared_cache):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))  # same data config as experiment=smoke
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", *SMOKE_DATA, f"out={tmp_path / 'ev'}",
                         f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -12,8 +12,8 @@ import torch
 pytestmark = pytest.mark.slow
 
 
-def _train(tmp_path, run_dir, *overrides):
-    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
+def _train(tmp_path, run_dir, *overrides, cache=None):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(cache or tmp_path / "cache"))
     cmd = [sys.executable, "-m", "moremouse.cli.train", "experiment=smoke", f"hydra.run.dir={run_dir}", *overrides]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
@@ -21,10 +21,10 @@ def _train(tmp_path, run_dir, *overrides):
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
+def smoke_run(tmp_path_factory, shared_cache):
     tmp = tmp_path_factory.mktemp("train")
     run_dir = tmp / "run"
-    _train(tmp, run_dir)
+    _train(tmp, run_dir, cache=shared_cache)
     return tmp, run_dir
 
 
@@ -49,10 +49,10 @@ def test_checkpoint_loads_weights_only(smoke_run):
     assert "moremouse_rng" in ckpt
 
 
-def test_resume_continues_same_run(smoke_run):
+def test_resume_continues_same_run(smoke_run, shared_cache):
     tmp, run = smoke_run
     _train(tmp, tmp / "ignored", f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "trainer.max_steps=5",
-           "final_eval=false")
+           "final_eval=false", cache=shared_cache)
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert ckpt["global_step"] == 5
     # the resumed run logs into the same run folder, next to (not over) the first part's metrics
@@ -70,11 +70,11 @@ def test_bad_override_is_one_clear_error(tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_eval_cli_on_checkpoint(smoke_run):
+def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
     tmp, run = smoke_run
-    roots = list((tmp / "cache" / "data").glob("dense_view-*"))
+    roots = list((shared_cache / "data").glob("dense_view-*"))
     assert len(roots) == 1
-    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp / "cache"))
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))
     out = tmp / "eval_cli"
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", f"ckpt={run / 'checkpoints' / 'last.ckpt'}",
                         f"data_root={roots[0]}", f"out={out}", "eval.hull_resolution=24",

@@ -25,8 +25,9 @@ log = logging.getLogger("moremouse.eval")
 def build_methods(cfg: DictConfig) -> Dict[str, Any]:
     """``methods`` mapping (+ the ``ckpt`` shorthand) -> {label: ReconstructionMethod}."""
     from ..registry import REGISTRY, build_from_cfg
+    from ..utils.config import plain_dict
 
-    specs = OmegaConf.to_container(cfg.get("methods") or {}, resolve=True)
+    specs = plain_dict(cfg.get("methods"))
     if cfg.get("ckpt"):
         specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
     if not specs:

@@ -104,7 +104,7 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     main = results[main_method]
     note = dict(notes or {})
     note.setdefault("lpips_status", main.get("lpips_status"))
-    note.setdefault("frames", main.get("count"))
+    note.setdefault("views", main.get("count"))
     paths = {"summary": write_summary_json(out_dir / "summary.json", main, note)}
     paths.update(write_results_table(results, out_dir, stem="results"))
     md = paths["md"].read_text()
