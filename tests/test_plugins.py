@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def plugin_site(tmp_path_factory):
     from conftest import pip_install_target
 
-    return pip_install_target(ROOT / "plugins" / "moremouse-ring-rig", tmp_path_factory.mktemp("site"),
+    return pip_install_target(ROOT / "plugins" / "moremouse-example-plugin", tmp_path_factory.mktemp("site"),
                               "pip install of the example plugin")
 
 
@@ -27,8 +27,11 @@ def _env(extra):
 def test_plugin_listed(plugin_site):
     out = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components", "rig"], capture_output=True,
                          text=True, env=_env(plugin_site), check=True).stdout
-    assert "ring\tplugin:moremouse-ring-rig" in out
+    assert "ring\tplugin:moremouse-example-plugin" in out
     assert "sphere\tbuiltin" in out
+    out = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components", "baseline"], capture_output=True,
+                         text=True, env=_env(plugin_site), check=True).stdout
+    assert "ellipsoid\tplugin:moremouse-example-plugin" in out and "template\tbuiltin" in out
 
 
 def test_plugin_component_builds(plugin_site):
@@ -37,3 +40,15 @@ def test_plugin_component_builds(plugin_site):
             "assert len(c) == 5 and torch.allclose(z, torch.full((5,), 2.22)), z; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
     assert out.returncode == 0, out.stderr
+
+
+def test_plugin_baseline_predicts(plugin_site):
+    """The plug-in baseline runs through the same interface moremouse-eval uses."""
+    code = ("import torch; from moremouse.registry import build; from moremouse.cameras import orthogonal_eval_rig; "
+            "m = build('baseline', 'ellipsoid'); img = torch.ones(32, 32, 3); mask = torch.zeros(32, 32, 1); "
+            "mask[8:24, 8:24] = 1; img[8:24, 8:24] = 0.1; out = m.predict(img, mask, orthogonal_eval_rig(resolution=32)); "
+            "assert out['rgb'].shape == (4, 32, 32, 3) and out['mask'].shape == (4, 32, 32, 1); "
+            "fg = out['mask'][..., 0] > 0.999; assert fg.any() and torch.allclose(out['rgb'][fg], torch.tensor(0.1), atol=1e-4); "
+            "print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
+    assert out.returncode == 0, out.stderr[-2000:]

@@ -73,7 +73,7 @@ class ProceduralMouse(ArticulatedBody):
     """Procedural C57BL/6 mouse.
 
     Args:
-        resolution: marching-cubes voxel size in mm (smaller = more vertices; 1.0 gives ~10k).
+        resolution: marching-cubes voxel size in mm (smaller = more vertices; 1.3 gives 7283, 1.0 about 12k).
         target_vertices: if set, overrides ``resolution`` to land near this vertex count.
         blend_mm: smooth-union radius between body parts.
         smooth_iters: Taubin smoothing iterations.
@@ -82,7 +82,7 @@ class ProceduralMouse(ArticulatedBody):
         use_cache: read/write the generated mesh in ``cache_dir("body")``.
     """
 
-    def __init__(self, resolution: float = 1.0, target_vertices: Optional[int] = None, blend_mm: float = 2.0,
+    def __init__(self, resolution: float = 1.3, target_vertices: Optional[int] = None, blend_mm: float = 2.0,
                  smooth_iters: int = 12, texture_size: int = 512, seed: int = 0, use_cache: bool = True):
         super().__init__()
         if resolution <= 0:

@@ -16,7 +16,7 @@ data_root: null     # an existing dense-view dataset folder; null = the `data` c
 out: null           # null = the Hydra run dir
 eval:
   max_scenes: null
-  hull_resolution: 96
+  hull_resolution: 64
   hull_step: 0.5
   input_fraction: ${data.sample.input_fraction}
   seed: 0

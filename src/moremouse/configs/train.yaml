@@ -26,7 +26,7 @@ final_eval: true           # evaluate on the held-out frames after training
 eval_baselines: [template] # trivial reference evaluated beside the model
 eval:
   max_scenes: null         # null = all evaluation frames
-  hull_resolution: 96
+  hull_resolution: 64
   hull_step: 0.5
   input_fraction: ${data.sample.input_fraction}
   seed: 0

@@ -1,4 +1,4 @@
-"""Example plug-in: a ring of cameras around the origin."""
+"""A ring of cameras around the origin (e.g. a cylinder arena filmed from the side)."""
 
 from __future__ import annotations
 
@@ -23,8 +23,3 @@ def ring_rig(num_views: int = 8, radius: float = 2.22, elevation_deg: float = 15
     K = intrinsics_from_fov(fov_deg, resolution, resolution, num_views)
     return Cameras(K, R, t, resolution, resolution, None, [f"ring{i}" for i in range(num_views)],
                    near=max(radius - 1.5, 1e-3), far=radius + 1.5)
-
-
-def register(registry) -> None:
-    """Entry point of the group ``moremouse.plugins``."""
-    registry.add("rig", "ring", ring_rig)
