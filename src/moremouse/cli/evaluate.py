@@ -13,7 +13,7 @@ from __future__ import annotations
 import inspect
 import logging
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any, Dict, Optional
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -22,16 +22,20 @@ from ._hydra import hydra_entry
 log = logging.getLogger("moremouse.eval")
 
 
-def build_methods(cfg: DictConfig) -> Dict[str, Any]:
-    """``methods`` mapping (+ the ``ckpt`` shorthand) -> {label: ReconstructionMethod}."""
+def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+    """{label: {name: <baseline key>, ...args}} -> {label: ReconstructionMethod}.
+
+    Default specs: the ``methods`` mapping plus the ``ckpt`` shorthand. Baselines that take the
+    scene's ``body`` / ``source`` / ``renderer`` get the run's data config for them."""
     from ..registry import REGISTRY, build_from_cfg
     from ..utils.config import plain_dict
 
-    specs = plain_dict(cfg.get("methods"))
-    if cfg.get("ckpt"):
-        specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
-    if not specs:
-        raise ValueError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
+    if specs is None:
+        specs = plain_dict(cfg.get("methods"))
+        if cfg.get("ckpt"):
+            specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
+        if not specs:
+            raise ValueError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
     context = {"body": OmegaConf.to_container(cfg.body, resolve=True),
                "source": OmegaConf.to_container(cfg.data.generation.source, resolve=True),
                "renderer": OmegaConf.to_container(cfg.data.generation.renderer, resolve=True)}

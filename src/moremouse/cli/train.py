@@ -42,6 +42,7 @@ def run(cfg: DictConfig) -> dict:
     from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
     from ..registry import build, build_from_cfg
     from ..systems.factory import build_trainer
+    from .evaluate import build_methods
 
     L.seed_everything(int(cfg.seed), workers=True)
     run_dir = resolve_run_dir(cfg)
@@ -63,10 +64,7 @@ def run(cfg: DictConfig) -> dict:
     if cfg.get("final_eval", True) and trainer.is_global_zero:
         ecfg = EvalConfig.from_any(cfg.get("eval"))
         methods = {"moremouse": MoReMouseMethod(net=system.net, label=f"MoReMouse ({cfg.get('experiment_name', 'run')})")}
-        for name in cfg.get("eval_baselines") or []:
-            methods[name] = build_from_cfg("baseline", {"name": name}, body=cfg.body,
-                                           source=OmegaConf.to_container(cfg.data.generation.source, resolve=True),
-                                           renderer=OmegaConf.to_container(cfg.data.generation.renderer, resolve=True))
+        methods.update(build_methods(cfg, {name: {"name": name} for name in cfg.get("eval_baselines") or []}))
         with torch.no_grad():
             results = evaluate_methods(methods, str(dm.root), ecfg, out_dir=run_dir / "eval")
         notes = {"experiment": cfg.get("experiment_name", "custom"), "global_step": int(trainer.global_step),
