@@ -56,3 +56,15 @@ def shared_cache(tmp_path_factory):
     """One moremouse cache (body meshes, embeddings, dense-view data) for the CLI integration
     tests, so the smoke dataset and the procedural mouse's embedding are computed once."""
     return tmp_path_factory.mktemp("moremouse_cache")
+
+
+@pytest.fixture(autouse=True)
+def _seed_everything():
+    """Every test starts from the same RNG state, so a random draw cannot make a test flaky."""
+    import random
+
+    import numpy as np
+
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 from typing import Dict
 
 from torch import Tensor
@@ -9,7 +10,7 @@ from torch import Tensor
 from ..cameras import Cameras
 
 
-class ReconstructionMethod:
+class ReconstructionMethod(abc.ABC):
     """A single-image reconstruction method seen through its novel-view renders.
 
     ``predict`` receives one preprocessed input view (as at inference: mask centroid at the image
@@ -20,6 +21,7 @@ class ReconstructionMethod:
     #: Short human-readable label for tables.
     label: str = "method"
 
+    @abc.abstractmethod
     def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
         """Args:
             input_rgb: (H,W,3) in [0,1]; input_mask: (H,W,1).
@@ -27,4 +29,3 @@ class ReconstructionMethod:
         Returns:
             ``{"rgb": (V,H,W,3) in [0,1], "mask": (V,H,W,1) in [0,1]}`` (+ optional ``embedding``).
         """
-        raise NotImplementedError(f"{type(self).__name__} must implement predict()")

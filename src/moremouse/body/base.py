@@ -8,6 +8,7 @@ animal's left), then moved by Ψ_g: V = s · R(r) · V_lbs + t.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass, fields, replace
 from typing import Optional
 
@@ -85,7 +86,7 @@ class BodyOutput:
     transforms: Tensor
 
 
-class BodyModel(nn.Module):
+class BodyModel(nn.Module, abc.ABC):
     """Base class. Subclasses fill the buffers below in ``__init__`` and implement :meth:`forward`.
 
     Buffers (all float32 / int64 torch tensors, moved by ``.to(device)``):
@@ -123,8 +124,9 @@ class BodyModel(nn.Module):
             scale=ref.new_ones(batch_size, 1),
         )
 
-    def forward(self, params: PoseParams) -> BodyOutput:  # pragma: no cover - abstract
-        raise NotImplementedError(f"{type(self).__name__} must implement forward(PoseParams) -> BodyOutput")
+    @abc.abstractmethod
+    def forward(self, params: PoseParams) -> BodyOutput:
+        """Ψ -> posed vertices, joints, keypoints and skinning transforms (B batched)."""
 
     def mesh_key(self) -> str:
         """A stable hash of the rest mesh topology + geometry (cache key for embeddings etc.)."""
