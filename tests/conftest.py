@@ -68,3 +68,21 @@ def _seed_everything():
     random.seed(0)
     np.random.seed(0)
     torch.manual_seed(0)
+
+
+def static_body(vertices, faces):
+    """A BodyModel holding one fixed mesh (every pose gives the rest mesh), for code that only
+    needs a body's mesh (embeddings, cache keys)."""
+    from moremouse.body.base import BodyModel, BodyOutput
+
+    class StaticMesh(BodyModel):
+        def __init__(self):
+            super().__init__()
+            self.register_buffer("rest_vertices", torch.as_tensor(vertices, dtype=torch.float32))
+            self.register_buffer("faces", torch.as_tensor(faces, dtype=torch.long))
+
+        def forward(self, params):
+            v = self.rest_vertices.expand(params.batch_size, -1, -1)
+            return BodyOutput(v, v[:, :0], v[:, :0], v.new_zeros(params.batch_size, 0, 4, 4))
+
+    return StaticMesh()

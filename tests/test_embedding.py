@@ -162,19 +162,14 @@ def test_compute_embedding_and_cache(capsule, tmp_path, monkeypatch):
 
 
 def test_vertex_embedding_colors_of_body(tmp_path, monkeypatch):
-    from moremouse.body.base import BodyModel
     from moremouse.embedding import vertex_embedding_colors
 
     monkeypatch.setenv("MOREMOUSE_CACHE", str(tmp_path))
     m = trimesh.creation.icosphere(subdivisions=2)
 
-    class Tiny(BodyModel):
-        def __init__(self):
-            super().__init__()
-            self.register_buffer("rest_vertices", torch.tensor(m.vertices, dtype=torch.float32))
-            self.register_buffer("faces", torch.tensor(m.faces, dtype=torch.long))
+    from conftest import static_body
 
-    body = Tiny()
+    body = static_body(m.vertices, m.faces)
     c = vertex_embedding_colors(body, loss={"name": "stress", "iterations": 3})
     assert isinstance(c, torch.Tensor) and c.shape == (162, 3) and c.dtype == torch.float32
     assert 0.0 <= float(c.min()) and float(c.max()) <= 1.0

@@ -51,7 +51,6 @@ def test_mesh_file_input_matches_body_key(tmp_path):
     import trimesh
     from omegaconf import OmegaConf
 
-    from moremouse.body.base import BodyModel
     from moremouse.cli.embed import _mesh_from_cfg
 
     m = trimesh.creation.icosphere(subdivisions=1)
@@ -61,12 +60,8 @@ def test_mesh_file_input_matches_body_key(tmp_path):
     np.testing.assert_allclose(v, 2.0 * m.vertices, atol=1e-6)
     np.testing.assert_array_equal(f, m.faces)
 
-    class Holder(BodyModel):
-        def __init__(self):
-            super().__init__()
-            self.register_buffer("rest_vertices", torch.from_numpy(v))
-            self.register_buffer("faces", torch.from_numpy(f))
+    from conftest import static_body
 
-    assert key == Holder().mesh_key()
+    assert key == static_body(torch.from_numpy(v), torch.from_numpy(f)).mesh_key()
     with pytest.raises(FileNotFoundError, match="not found"):
         _mesh_from_cfg(OmegaConf.create({"mesh": str(tmp_path / "missing.obj"), "mesh_scale": 1.0}))
