@@ -73,12 +73,8 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     return results
 
 
-@hydra_entry("eval")
-def _eval(cfg: DictConfig) -> None:
-    run(cfg)
-
-
-main = _eval
+#: console-script entry point (Hydra main over configs/eval.yaml)
+main = hydra_entry("eval")(run)
 
 if __name__ == "__main__":
     main()

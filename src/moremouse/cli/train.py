@@ -74,19 +74,15 @@ def run(cfg: DictConfig) -> dict:
         paths = write_evaluation(results, run_dir / "eval", "moremouse", notes)
         log.info("evaluation: %s", {k: results["moremouse"].get(k) for k in ("psnr", "ssim", "lpips", "iou")})
         for name, r in results.items():
-            print(f"[eval] {name}: psnr={r['psnr']:.3f} ssim={r['ssim']:.4f} lpips={r['lpips']} iou={r['iou']:.4f}")
+            print(f"[eval] {name}: " + " ".join(f"{k}={r.get(k)}" for k in ("psnr", "ssim", "lpips", "iou")))
         print(f"[eval] wrote {paths['summary']} and {paths['summary_md']}")
         result["eval"] = results
     print(f"run directory: {run_dir}")
     return result
 
 
-@hydra_entry("train")
-def _train(cfg: DictConfig) -> None:
-    run(cfg)
-
-
-main = _train
+#: console-script entry point (Hydra main over configs/train.yaml)
+main = hydra_entry("train")(run)
 
 if __name__ == "__main__":
     main()
