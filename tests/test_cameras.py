@@ -40,6 +40,21 @@ def test_eval_rig_views():
     assert (uv[:, 0, 1] < 32).all()
 
 
+def test_rotate_world_keeps_every_image():
+    from scipy.spatial.transform import Rotation
+
+    cams = sphere_rig(5, resolution=40)
+    X = torch.randn(30, 3) * 0.3
+    Q = torch.tensor(Rotation.random(random_state=1).as_matrix(), dtype=torch.float32)
+    uv, z = cams.project(X)
+    uv2, z2 = cams.rotate_world(Q).project(X @ Q.T)
+    assert torch.allclose(uv, uv2, atol=1e-3) and torch.allclose(z, z2, atol=1e-5)
+    # rotating by a camera's own rotation puts that camera at R = I, looking down +z
+    c0 = cams[:1].rotate_world(cams.R[0])
+    assert torch.allclose(c0.R[0], torch.eye(3), atol=1e-6)
+    assert torch.allclose(c0.centers[0], torch.tensor([0.0, 0.0, -2.22]), atol=1e-5)
+
+
 def test_distortion_roundtrip():
     g = torch.Generator().manual_seed(0)
     xy = (torch.rand(1, 100, 2, generator=g) - 0.5) * 0.6

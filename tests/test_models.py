@@ -253,3 +253,57 @@ def test_tiny_config_train_step_and_no_embedding():
     assert "embedding" not in out0 and out0["rgb"].shape == (1, 2, 5, 3)
     with pytest.raises(ValueError, match="unknown keys"):
         MoReMouseNet.from_config({**OmegaConf.to_container(cfg), "bogus": 1})
+
+
+def test_input_view_frame_renders_relative_to_the_input_camera():
+    from scipy.spatial.transform import Rotation
+
+    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml"))
+    assert cfg["frame"] == "world"  # the paper's frame is the default
+    net = MoReMouseNet.from_config({**cfg, "frame": "input_view"}).eval()
+    cams = sphere_rig(6, resolution=12)
+    with torch.no_grad():
+        tri = net.encode(torch.rand(2, 64, 64, 3))
+        # the input camera sees the triplanes from the canonical pose whatever its world pose
+        a = net.render_world(tri, [cams[:1], cams[1:2]], cams.R[:2])
+        canon = cams[:1].rotate_world(cams.R[0])
+        b = net.render(tri, canon)
+        assert torch.allclose(a["rgb"], b["rgb"], atol=1e-5)
+        # rotating the world and every camera together changes nothing
+        Q = torch.tensor(Rotation.random(random_state=3).as_matrix(), dtype=torch.float32)
+        c = net.render_world(tri, cams[2:5], cams.R[:2])
+        d = net.render_world(tri, cams[2:5].rotate_world(Q), cams.R[:2] @ Q.T)
+        for k in c:
+            assert torch.allclose(c[k], d[k], atol=1e-4), k
+    # normals come back in world coordinates: they rotate with the world
+    n1 = net.render_world(tri, cams[2:3], cams.R[:2], normals=True)["normal"]
+    n2 = net.render_world(tri, cams[2:3].rotate_world(Q), cams.R[:2] @ Q.T, normals=True)["normal"]
+    assert torch.allclose(n2, n1 @ Q.T, atol=1e-4)
+    with pytest.raises(ValueError, match="input camera"):
+        net.render_world(tri, cams[2:3])
+    world = MoReMouseNet.from_config(cfg).eval()
+    with torch.no_grad():
+        tri_w = world.encode(torch.rand(1, 64, 64, 3))
+        assert torch.equal(world.render_world(tri_w, cams[:2], cams.R[3])["rgb"], world.render(tri_w, cams[:2])["rgb"])
+    with pytest.raises(ValueError, match="model.frame"):
+        MoReMouseNet.from_config({**cfg, "frame": "camera"})
+
+
+def test_input_camera_token_conditions_on_the_preprocessing_zoom():
+    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml"))
+    net = MoReMouseNet.from_config({**cfg, "input_camera": "intrinsics"}).eval()
+    assert net.num_parameters()["camera_token"] > 0
+    img = torch.rand(1, 64, 64, 3)
+    K = torch.tensor([[[80.0, 0, 32], [0, 80.0, 32], [0, 0, 1]]])
+    with torch.no_grad():
+        a = net.encode(img, K)
+        b = net.encode(img, K * torch.tensor([[2.0], [2.0], [1.0]]))
+        # the same image at twice the resolution with the same normalised intrinsics: same token
+        t64 = net.camera_token(K, 64, 64)
+        t128 = net.camera_token(K * torch.tensor([[2.0], [2.0], [1.0]]), 128, 128)
+    assert not torch.allclose(a, b)  # the zoom changes the reconstruction
+    assert torch.allclose(t64, t128, atol=1e-6)
+    with pytest.raises(ValueError, match="input_K_pre"):
+        net.encode(img)
+    with pytest.raises(ValueError, match="input_camera"):
+        MoReMouseNet.from_config({**cfg, "input_camera": "pose"})

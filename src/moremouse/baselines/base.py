@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import abc
-from typing import Dict
+from typing import Dict, Optional
 
 from torch import Tensor
 
@@ -15,17 +15,21 @@ class ReconstructionMethod(abc.ABC):
 
     ``predict`` receives one preprocessed input view (as at inference: mask centroid at the image
     centre, scale normalised — :func:`moremouse.data.preprocess_input`) and the cameras of the
-    views to synthesise, in the dense-view scene frame (mouse at the origin, mm / 180).
+    views to synthesise, in the dense-view scene frame (mouse at the origin, mm / 180), plus the
+    input view's own camera (methods that reconstruct relative to the input view need its pose).
     """
 
     #: Short human-readable label for tables.
     label: str = "method"
 
     @abc.abstractmethod
-    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
+    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,
+                input_camera: Optional[Cameras] = None) -> Dict[str, Tensor]:
         """Args:
             input_rgb: (H,W,3) in [0,1]; input_mask: (H,W,1).
             cameras: V target cameras.
+            input_camera: the camera (1 view) of the input image as given: its pose and its
+                intrinsics after preprocessing (``A · K``).
         Returns:
             ``{"rgb": (V,H,W,3) in [0,1], "mask": (V,H,W,1) in [0,1]}`` (+ optional ``embedding``).
         """

@@ -48,11 +48,15 @@ class MoReMouseMethod(ReconstructionMethod):
             self.label = label
 
     @torch.no_grad()
-    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
+    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,
+                input_camera: Optional[Cameras] = None) -> Dict[str, Tensor]:
         was_training = self.net.training
         self.net.eval()
+        input_R = None if input_camera is None else input_camera.R[:1].to(self.device)
+        input_K = None if input_camera is None else input_camera.K[:1].to(self.device)
         try:
-            out = self.net(input_rgb[None].to(self.device), cameras.to(self.device))
+            tri = self.net.encode(input_rgb[None].to(self.device), input_K)
+            out = self.net.render_world(tri, cameras.to(self.device), input_R)
         finally:
             self.net.train(was_training)
         res = {"rgb": out["rgb"][0].clamp(0, 1).cpu(), "mask": out["opacity"][0].clamp(0, 1).cpu()}

@@ -34,6 +34,7 @@ class TemplateBaseline(ReconstructionMethod):
                                      renderer=build_from_cfg("renderer", renderer or {"name": "mesh"}))
 
     @torch.no_grad()
-    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
+    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,
+                input_camera: Optional[Cameras] = None) -> Dict[str, Tensor]:
         out = self.source.render_scene(0, cameras)
         return {"rgb": out["rgb"], "mask": out["mask"], "embedding": out["embedding"]}

@@ -111,6 +111,13 @@ class Cameras:
         """(N, 3) camera centres in world coordinates, C = -Rᵀ t."""
         return -torch.einsum("nji,nj->ni", self.R, self.t)
 
+    def rotate_world(self, Q: Tensor) -> "Cameras":
+        """The same cameras after the world is rotated about its origin, X' = Q · X (Q (3,3)):
+        R' = R · Qᵀ, t' = t, so every image stays the same."""
+        Q = Q.to(self.R)
+        return Cameras(self.K, self.R @ Q.transpose(-1, -2), self.t, self.width, self.height, self.dist,
+                       list(self.names), self.near, self.far)
+
     @property
     def has_distortion(self) -> bool:
         return bool((self.dist.abs() > 0).any())

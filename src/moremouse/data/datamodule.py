@@ -1,7 +1,8 @@
 """LightningDataModule for the dense-view data: generates the configured dataset on first use
 (into ``<paths.data_dir>/dense_view-<config hash>``), then serves train / val / test loaders.
 
-val = the first ``loader.val_scenes`` eval scenes with fixed views; test = every eval scene.
+val = the first ``loader.val_scenes`` eval scenes with fixed views; test = every eval scene; both
+render every held-out view but the input (whatever ``num_target_views`` the training uses).
 """
 
 from __future__ import annotations
@@ -48,7 +49,11 @@ class DenseViewDataModule(L.LightningDataModule):
 
     def _make(self, split: str, **kw: Any) -> DenseViewDataset:
         s = self.sample
-        return DenseViewDataset(str(self.root), split, num_target_views=int(s.get("num_target_views", 1)),
+        targets = int(s.get("num_target_views", 1))
+        if split == "eval":
+            # held-out scenes have few views (4 orthogonal): validate on every view but the input
+            targets = DenseViewDataset(str(self.root), split).num_views - 1
+        return DenseViewDataset(str(self.root), split, num_target_views=targets,
                                 input_fraction=float(s.get("input_fraction", 0.75)),
                                 input_size=s.get("input_size"), seed=int(s.get("seed", 0)), **kw)
 

@@ -67,6 +67,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         sample = ds[i]
         cams = cameras_from_sample(sample, "target")
+        in_cam = cameras_from_sample(sample, "input", preprocessed=True)
         scene = int(sample["scene"])
         meta = ds.reader.meta(scene)
         all_cams = Cameras.from_dict(meta["cameras"])
@@ -77,7 +78,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
         row = [sample["input_rgb"]]
         for name, method in methods.items():
             t0 = time.perf_counter()
-            pred = method.predict(sample["input_rgb"], sample["input_mask"], cams)
+            pred = method.predict(sample["input_rgb"], sample["input_mask"], cams, input_camera=in_cam)
             seconds[name] += time.perf_counter() - t0
             suites[name].update(pred["rgb"].float(), sample["target_rgb"], pred["mask"].float(), hull_masks)
             if i < cfg.preview_scenes:

@@ -2,16 +2,42 @@
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
 
+import torch
 from torch import Tensor, nn
 
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
+from ..cameras import Cameras
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
-HINT_KEYS = ("render_resolution", "rays_per_view")
+HINT_KEYS = ("render_resolution", "rays_per_view", "frame", "input_camera")
+#: ``world``: triplanes live in the dense-view scene frame (the network must infer the input
+#: viewpoint from the image); ``input_view``: the scene is rotated about the origin so that the
+#: input camera has rotation I (as in LRM / TripoSR: the triplanes are aligned with the input
+#: image, target cameras are expressed relative to the input camera).
+FRAMES = ("world", "input_view")
+#: ``none``: the image alone (TripoSR); ``intrinsics``: one extra context token encodes the
+#: intrinsics of the preprocessed input image (LRM conditions on its input camera), so the network
+#: knows the zoom that the scale normalisation applied.
+INPUT_CAMERA = ("none", "intrinsics")
+
+
+class IntrinsicsToken(nn.Module):
+    """(B,3,3) pixel intrinsics of a (H, W) image -> (B, 1, D) token from
+    (log fx/W, log fy/H, cx/W - 1/2, cy/H - 1/2)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(4, dim), nn.SiLU(), nn.Linear(dim, dim))
+
+    def forward(self, K: Tensor, height: int, width: int) -> Tensor:
+        K = K.to(self.mlp[0].weight)
+        feats = torch.stack([torch.log(K[:, 0, 0] / width), torch.log(K[:, 1, 1] / height),
+                             K[:, 0, 2] / width - 0.5, K[:, 1, 2] / height - 0.5], -1)
+        return self.mlp(feats).unsqueeze(1)
 
 
 class MoReMouseNet(nn.Module):
@@ -25,12 +51,20 @@ class MoReMouseNet(nn.Module):
         render_resolution, rays_per_view: training hints kept as attributes (the training step
             renders target views at ``render_resolution``² and, when set, only ``rays_per_view``
             random pixels of each).
+        frame: the reconstruction frame, one of :data:`FRAMES` (default ``world``, the frame of
+            checkpoints written before the option existed).
+        input_camera: input-camera conditioning, one of :data:`INPUT_CAMERA` (default ``none``).
     """
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],
                  renderer: Mapping[str, Any], render_resolution: Optional[int] = None,
-                 rays_per_view: Optional[int] = None):
+                 rays_per_view: Optional[int] = None, frame: str = "world", input_camera: str = "none"):
         super().__init__()
+        if frame not in FRAMES:
+            raise ValueError(f"model.frame must be one of {FRAMES}, got {frame!r}")
+        if input_camera not in INPUT_CAMERA:
+            raise ValueError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
+        self.frame, self.input_camera = frame, input_camera
         self.encoder = build_from_cfg("encoder", encoder)
         dec = plain_dict(decoder)
         dec.setdefault("cross_attention_dim", self.encoder.out_dim)
@@ -39,6 +73,7 @@ class MoReMouseNet(nn.Module):
         fld.setdefault("in_channels", self.decoder.out_channels)
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
+        self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
 
     @classmethod
@@ -59,10 +94,18 @@ class MoReMouseNet(nn.Module):
     def embedding_channels(self) -> int:
         return int(getattr(self.field, "embedding_channels", 0))
 
-    def encode(self, images: Tensor) -> Tensor:
+    def encode(self, images: Tensor, input_K: Optional[Tensor] = None) -> Tensor:
         """images (B, H, W, 3) channel-last (or (B, 3, H, W)) in [0, 1], any size (the encoder
-        resizes) -> triplanes (B, 3, C_out, H_t, W_t)."""
-        return self.decoder(self.encoder(images))
+        resizes) -> triplanes (B, 3, C_out, H_t, W_t). ``input_K`` (B,3,3): intrinsics of the
+        images as given (after preprocessing), needed with ``input_camera: intrinsics``."""
+        tokens = self.encoder(images)
+        if self.camera_token is not None:
+            if input_K is None:
+                raise ValueError("this model is conditioned on the input camera (model.input_camera=intrinsics): "
+                                 "pass the intrinsics of the preprocessed input image (input_K_pre)")
+            h, w = images.shape[1:3] if images.shape[-1] == 3 else images.shape[2:4]
+            tokens = torch.cat([tokens, self.camera_token(input_K.expand(tokens.shape[0], 3, 3), h, w)], 1)
+        return self.decoder(tokens)
 
     def render(self, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
                **kwargs: Any) -> Dict[str, Tensor]:
@@ -70,10 +113,44 @@ class MoReMouseNet(nn.Module):
         :meth:`moremouse.models.nerf_renderer.NeRFRenderer.forward` for ``pixels`` and the outputs."""
         return self.renderer(self.field, triplanes, cameras, pixels, **kwargs)
 
+    def world_to_model(self, input_R: Optional[Tensor]) -> Optional[Tensor]:
+        """Rotation Q (…,3,3) with X_model = Q · X_world, from the input camera's world-to-camera
+        rotation ``input_R`` (…,3,3); None in the ``world`` frame (identity)."""
+        if self.frame == "world":
+            return None
+        if input_R is None:
+            raise ValueError("this model reconstructs in the input-view frame (model.frame=input_view): "
+                             "pass the input camera's rotation to render world-frame target cameras")
+        return input_R  # canonical input rotation I: Q = Iᵀ · R_input
+
+    def render_world(self, triplanes: Tensor, cameras: Union[Cameras, Sequence[Cameras]],
+                     input_R: Optional[Tensor] = None, pixels: Optional[Tensor] = None,
+                     **kwargs: Any) -> Dict[str, Tensor]:
+        """Render target ``cameras`` given in the scene (world) frame.
+
+        Args:
+            triplanes: (B,3,C,H,W); cameras: one ``Cameras`` (every element) or B of them.
+            input_R: (B,3,3) or (3,3) world-to-camera rotations of the input views (needed in
+                the ``input_view`` frame). Rendered normals come back in world coordinates.
+        """
+        b = triplanes.shape[0]
+        if input_R is not None and input_R.dim() == 2:
+            input_R = input_R.expand(b, 3, 3)
+        Q = self.world_to_model(input_R)
+        if Q is None:
+            return self.render(triplanes, cameras, pixels, **kwargs)
+        cams = [cameras] * b if isinstance(cameras, Cameras) else list(cameras)
+        out = self.render(triplanes, [c.rotate_world(Q[i]) for i, c in enumerate(cams)], pixels, **kwargs)
+        if "normal" in out:  # n_world = Qᵀ n_model, per batch element
+            n = out["normal"]
+            q = Q.to(n).view(b, *([1] * (n.dim() - 2)), 3, 3)
+            out["normal"] = (q.transpose(-1, -2) @ n.unsqueeze(-1)).squeeze(-1)
+        return out
+
     def forward(self, images: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
-                **kwargs: Any) -> Dict[str, Tensor]:
-        """encode + render; the dict also holds ``triplanes``."""
-        triplanes = self.encode(images)
+                input_K: Optional[Tensor] = None, **kwargs: Any) -> Dict[str, Tensor]:
+        """encode + render (cameras in the model frame); the dict also holds ``triplanes``."""
+        triplanes = self.encode(images, input_K)
         out = self.render(triplanes, cameras, pixels, **kwargs)
         out["triplanes"] = triplanes
         return out
@@ -81,7 +158,9 @@ class MoReMouseNet(nn.Module):
     def num_parameters(self, trainable_only: bool = False) -> Dict[str, int]:
         """Parameter counts per component and in total."""
         counts = {}
-        for name in ("encoder", "decoder", "field", "renderer"):
+        for name in ("encoder", "decoder", "field", "renderer", "camera_token"):
+            if getattr(self, name) is None:
+                continue
             ps = getattr(self, name).parameters()
             counts[name] = sum(p.numel() for p in ps if p.requires_grad or not trainable_only)
         counts["total"] = sum(counts.values())

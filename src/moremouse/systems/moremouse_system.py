@@ -65,20 +65,20 @@ class MoReMouseSystem(L.LightningModule):
 
     def _render_batch(self, batch: Dict[str, torch.Tensor], random_rays: bool):
         """Predictions and matching targets, both {key: (B,V,h,w,C)}."""
-        tri = self.net.encode(batch["input_rgb"])
+        tri = self.net.encode(batch["input_rgb"], batch["input_K_pre"])
         if random_rays:
             b, v, h, w, _ = batch["target_rgb"].shape
             pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), device=tri.device,
                                      mask=batch["target_mask"], fg_fraction=self.fg_ray_fraction)
             cams = target_cameras(batch)
-            pred = self.net.render(tri, cams, pix)
+            pred = self.net.render_world(tri, cams, batch["input_R"], pix)
             pred = {k: x.unsqueeze(3) for k, x in pred.items()}  # (B,V,n,1,C): an n×1 image per view
             full = {k: batch[f"target_{k}"] for k in ("rgb", "mask", "depth", "embedding", "normal")
                     if f"target_{k}" in batch}
             target = gather_pixels(full, idx)
         else:
             cams = target_cameras(batch, self.render_resolution)
-            pred = self.net.render(tri, cams)
+            pred = self.net.render_world(tri, cams, batch["input_R"])
             target = resize_targets(batch, self.render_resolution)
         return pred, target
 

@@ -31,7 +31,7 @@ class EllipsoidBaseline:
         self.renderer = build("renderer", "mesh")
 
     @torch.no_grad()
-    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras) -> Dict[str, Tensor]:
+    def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras, input_camera=None) -> Dict[str, Tensor]:
         m = (input_mask[..., 0] > 0.5)
         colour = input_rgb[m].mean(0) if m.any() else torch.full((3,), 0.1)
         colours = colour.expand(self.vertices.shape[0], 3)

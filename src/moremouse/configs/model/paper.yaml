@@ -38,3 +38,10 @@ renderer:
   checkpoint: true
 render_resolution: 128
 rays_per_view: 4096
+# reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
+# the input viewpoint from the image); input_view = the scene rotated so the input camera has
+# rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)
+frame: world
+# input-camera conditioning: none (paper) or intrinsics (one extra context token from the
+# preprocessed input camera's K, i.e. the preprocessing zoom)
+input_camera: none
