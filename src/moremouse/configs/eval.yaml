@@ -23,3 +23,4 @@ eval:
   lpips_trunk: null
   allow_random_lpips_trunk: false
   preview_scenes: 4
+  resolution: null         # square side methods render and are scored at; null = the stored views' size

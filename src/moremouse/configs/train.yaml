@@ -33,3 +33,4 @@ eval:
   lpips_trunk: null        # torchvision alexnet-owt-7be5be79.pth; null = $MOREMOUSE_LPIPS_TRUNK / torch hub cache
   allow_random_lpips_trunk: false
   preview_scenes: 4
+  resolution: null         # square side methods render and are scored at; null = the stored views' size

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..losses import lpips_or_reason
+from ..systems.targets import resize_targets
 from ..metrics import MetricSuite, carve_visual_hull, render_hull_masks, write_results_table, write_summary_json
 from ..utils.images import save_png, tile_grid
 
@@ -35,6 +36,9 @@ class EvalConfig:
     lpips_trunk: Optional[str] = None
     allow_random_lpips_trunk: bool = False
     preview_scenes: int = 4
+    # square side at which methods render and are scored; None = the stored views' size. Ground
+    # truth is area-averaged to it (as the training targets), the hull masks are rendered at it.
+    resolution: Optional[int] = None
 
     @classmethod
     def from_any(cls, cfg: Any) -> "EvalConfig":
@@ -67,6 +71,11 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         sample = ds[i]
         cams = cameras_from_sample(sample, "target")
+        target_rgb = sample["target_rgb"]
+        if cfg.resolution is not None:
+            cams = cams.resized(int(cfg.resolution), int(cfg.resolution))
+            target_rgb = resize_targets({"target_rgb": target_rgb[None], "target_mask": sample["target_mask"][None]},
+                                        int(cfg.resolution))["rgb"][0]
         in_cam = cameras_from_sample(sample, "input", preprocessed=True)
         scene = int(sample["scene"])
         meta = ds.reader.meta(scene)
@@ -80,11 +89,11 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
             t0 = time.perf_counter()
             pred = method.predict(sample["input_rgb"], sample["input_mask"], cams, input_camera=in_cam)
             seconds[name] += time.perf_counter() - t0
-            suites[name].update(pred["rgb"].float(), sample["target_rgb"], pred["mask"].float(), hull_masks)
+            suites[name].update(pred["rgb"].float(), target_rgb, pred["mask"].float(), hull_masks)
             if i < cfg.preview_scenes:
                 row += list(pred["rgb"])
         if i < cfg.preview_scenes:
-            preview_rows.append(row + list(sample["target_rgb"]))
+            preview_rows.append(row + list(target_rgb))
     results = {}
     for name, suite in suites.items():
         s = suite.summary()

@@ -19,6 +19,8 @@ generation:
   eval:
     max_frames: null
   scenes_per_shard: 16
+sample:
+  input_size: null      # the preprocessed input keeps the rendered 800² (DINOv2 resizes to 378²)
 loader:
   batch_size: 8
   num_workers: 8

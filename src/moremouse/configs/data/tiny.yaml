@@ -16,7 +16,8 @@ generation:
   num_frames: 3000      # 30 s at 100 fps: first third -> train, last third -> eval (evenly subsampled
                         # below), so train and eval poses come from different stretches of behaviour
   seed: 0               # view-set seeds derive from (seed, frame, set)
-  resolution: 64        # measured: ~64 px x 8 views keeps the tiny set within minutes on 2 cores
+  resolution: 128       # 216 scenes x 8 views at 128 px: ~25 s on 2 cores. 64 px renders make the
+                        # zoomed-in input crop a blur (a front view is ~8 px wide) and cost ~1 dB
   radius: 2.22
   fov_deg: 29.86
   train:
@@ -39,7 +40,7 @@ shard_range: null       # [start, stop) of the global shard list (train shards, 
 sample:
   num_target_views: 1   # paper: one input + one target view per scene
   input_fraction: 0.75  # mask bounding extent / image side after input preprocessing
-  input_size: null      # [H, W] of the preprocessed input; null = rendered size
+  input_size: [64, 64]  # [H, W] of the preprocessed input; null = rendered size (the tiny encoder reads 64²)
   seed: 0               # view choice of the (deterministic) val / test samples
 loader:
   batch_size: 4

@@ -7,6 +7,8 @@ loss:
   terms:
     lpips:
       weight: 0.0   # see experiment/full.yaml
+    mask_bce:
+      weight: 3.0   # see experiment/full.yaml
 model:
   field:
     embedding_channels: 0

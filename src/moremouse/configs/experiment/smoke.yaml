@@ -12,6 +12,8 @@ data:
     eval:
       max_frames: 2
     scenes_per_shard: 2
+  sample:
+    input_size: null
   loader:
     batch_size: 2
     val_scenes: 1

@@ -14,7 +14,7 @@ decoder:
   num_heads: 4
   head_dim: 16
   out_channels: 16
-  upsample: 2          # -> triplanes 3 x 16 x 32 x 32
+  upsample: 4          # -> triplanes 3 x 16 x 64 x 64 (32² gave ~2 texels across the body: blobs)
   gradient_checkpointing: false
 field:
   name: multihead_mlp

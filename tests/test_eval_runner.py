@@ -1,0 +1,58 @@
+"""evaluate_methods: views scored at the stored size or at ``eval.resolution`` (area-averaged GT)."""
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from moremouse.baselines.base import ReconstructionMethod
+from moremouse.data import DenseViewDataset
+from moremouse.data.generate import DenseViewGenerator
+from moremouse.evaluation import EvalConfig, evaluate_methods
+from test_data_fakes import BallSource, tiny_generation
+
+BODY, PRIOR = {"name": "procedural"}, {"name": "synthetic", "seed": 0}
+
+
+class WhiteImage(ReconstructionMethod):
+    """Predicts an empty white view at whatever size it is asked for; records those sizes."""
+
+    label = "white"
+
+    def __init__(self):
+        self.sizes = []
+
+    def predict(self, input_rgb, input_mask, cameras, input_camera=None):
+        self.sizes.append((cameras.width, cameras.height))
+        v, h, w = len(cameras), cameras.height, cameras.width
+        return {"rgb": torch.ones(v, h, w, 3), "mask": torch.zeros(v, h, w, 1)}
+
+
+@pytest.fixture(scope="module")
+def ball_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dv") / "ds"
+    assert DenseViewGenerator(tiny_generation(), BODY, PRIOR, root, source=BallSource()).run(progress=False)["complete"]
+    return root
+
+
+def _expected_psnr(root, size):
+    ds = DenseViewDataset(root, "eval", num_target_views=3, deterministic=True, seed=0, input_fraction=0.75)
+    mses = []
+    for i in range(len(ds)):
+        t = ds[i]["target_rgb"].permute(0, 3, 1, 2)
+        if size is not None:
+            t = F.interpolate(t, size=(size, size), mode="area")
+        mses += ((1 - t) ** 2).mean(dim=(1, 2, 3)).tolist()
+    return sum(-10 * math.log10(m) for m in mses) / len(mses)
+
+
+@pytest.mark.parametrize("size", [None, 16])
+def test_eval_resolution_renders_and_scores_at_that_size(ball_root, size):
+    method = WhiteImage()
+    cfg = EvalConfig(hull_resolution=16, resolution=size)
+    res = evaluate_methods({"white": method}, str(ball_root), cfg, progress=False)["white"]
+    side = size or 32
+    assert set(method.sizes) == {(side, side)}
+    assert res["psnr"] == pytest.approx(_expected_psnr(ball_root, size), rel=1e-4)
+    assert res["iou"] == pytest.approx(0.0, abs=1e-6)  # an empty prediction overlaps no hull pixel
