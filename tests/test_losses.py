@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -81,6 +83,22 @@ def test_mask_bce_clamped_and_hand_value():
     v.backward()
     assert torch.isfinite(v) and torch.isfinite(hard["opacity"].grad).all()
     assert v.item() == pytest.approx(-torch.log(torch.tensor(1e-4)).item(), rel=1e-4)
+
+
+def test_opacity_entropy_peaks_at_half_and_vanishes_at_binary():
+    ent = build("loss", "opacity_entropy")
+    half = {"opacity": torch.full((2, 4, 4, 1), 0.5)}
+    assert ent(half, {}).item() == pytest.approx(math.log(2), rel=1e-5)
+    binary = {"opacity": torch.tensor([0.0, 1.0]).repeat(8).view(2, 4, 2, 1).requires_grad_(True)}
+    v = ent(binary, {})
+    v.backward()
+    assert v.item() < 2e-3 and torch.isfinite(binary["opacity"].grad).all()
+    # the gradient pushes opacity away from 0.5: below it down, above it up
+    o = torch.tensor([0.3, 0.7], requires_grad=True)
+    ent({"opacity": o}, {}).backward()
+    assert o.grad[0] > 0 > o.grad[1]
+    with pytest.raises(ValueError, match="eps"):
+        build("loss", "opacity_entropy", eps=0.7)
 
 
 def test_missing_key_is_a_clear_error():

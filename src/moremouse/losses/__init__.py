@@ -3,7 +3,7 @@
 from .composite import CompositeLoss
 from .lpips_net import LpipsHandle, LpipsUnavailable, get_lpips, lpips_or_reason
 from .perceptual import LPIPSLoss
-from .terms import DepthLoss, MaskBCELoss, MSELoss, SmoothL1Loss
+from .terms import DepthLoss, MaskBCELoss, MSELoss, OpacityEntropyLoss, SmoothL1Loss
 
 __all__ = ["CompositeLoss", "LpipsHandle", "LpipsUnavailable", "get_lpips", "lpips_or_reason", "LPIPSLoss",
-           "DepthLoss", "MaskBCELoss", "MSELoss", "SmoothL1Loss"]
+           "DepthLoss", "MaskBCELoss", "MSELoss", "OpacityEntropyLoss", "SmoothL1Loss"]

@@ -124,4 +124,24 @@ class MaskBCELoss(nn.Module):
         return -(m * torch.log(o) + (1.0 - m) * torch.log1p(-o)).mean()
 
 
-__all__ = ["MSELoss", "SmoothL1Loss", "DepthLoss", "MaskBCELoss"]
+@register("loss", "opacity_entropy")
+class OpacityEntropyLoss(nn.Module):
+    """Binary entropy of the rendered opacity, H(o) = -o log o - (1-o) log(1-o), averaged.
+
+    Not in the paper (weight 0 there). It needs no target: it pushes every ray to be either empty
+    or solid, so where the network is unsure whether thin parts (the tail) are present it stops
+    rendering a translucent average. ``eps`` clamps o away from 0/1 as in ``mask_bce``.
+    """
+
+    def __init__(self, eps: float = 1e-4) -> None:
+        super().__init__()
+        if not 0 < eps < 0.5:
+            raise ValueError(f"loss 'opacity_entropy': eps must be in (0, 0.5), got {eps}")
+        self.eps = float(eps)
+
+    def forward(self, pred: Batch, target: Batch) -> Tensor:
+        o = _get(pred, "opacity", "opacity_entropy", "pred").float().clamp(self.eps, 1.0 - self.eps)
+        return -(o * torch.log(o) + (1.0 - o) * torch.log1p(-o)).mean()
+
+
+__all__ = ["MSELoss", "SmoothL1Loss", "DepthLoss", "MaskBCELoss", "OpacityEntropyLoss"]
