@@ -100,19 +100,27 @@ class DepthLoss(nn.Module):
         return torch.where(inside, err, torch.zeros_like(err)).sum() / inside.sum().clamp_min(1).to(err.dtype)
 
 
+class _OpacityTerm(nn.Module):
+    """Base of the terms on rendered opacity: ``eps`` in (0, 0.5) clamps it away from exactly 0/1."""
+
+    key = "opacity term"
+
+    def __init__(self, eps: float = 1e-4) -> None:
+        super().__init__()
+        if not 0 < eps < 0.5:
+            raise ValueError(f"loss {self.key!r}: eps must be in (0, 0.5), got {eps}")
+        self.eps = float(eps)
+
+
 @register("loss", "mask_bce")
-class MaskBCELoss(nn.Module):
+class MaskBCELoss(_OpacityTerm):
     """Binary cross-entropy between the rendered opacity and the ground-truth mask.
 
     Opacity is clamped to [eps, 1-eps] first: volume-rendered opacity reaches exactly 0/1, where
     log() would give inf and NaN gradients.
     """
 
-    def __init__(self, eps: float = 1e-4) -> None:
-        super().__init__()
-        if not 0 < eps < 0.5:
-            raise ValueError(f"loss 'mask_bce': eps must be in (0, 0.5), got {eps}")
-        self.eps = float(eps)
+    key = "mask_bce"
 
     def forward(self, pred: Batch, target: Batch) -> Tensor:
         o, m = _get(pred, "opacity", "mask_bce", "pred"), _get(target, "mask", "mask_bce", "target")
@@ -125,19 +133,15 @@ class MaskBCELoss(nn.Module):
 
 
 @register("loss", "opacity_entropy")
-class OpacityEntropyLoss(nn.Module):
+class OpacityEntropyLoss(_OpacityTerm):
     """Binary entropy of the rendered opacity, H(o) = -o log o - (1-o) log(1-o), averaged.
 
-    Not in the paper (weight 0 there). It needs no target: it pushes every ray to be either empty
+    Not in the paper. It needs no target: it pushes every ray to be either empty
     or solid, so where the network is unsure whether thin parts (the tail) are present it stops
-    rendering a translucent average. ``eps`` clamps o away from 0/1 as in ``mask_bce``.
+    rendering a translucent average.
     """
 
-    def __init__(self, eps: float = 1e-4) -> None:
-        super().__init__()
-        if not 0 < eps < 0.5:
-            raise ValueError(f"loss 'opacity_entropy': eps must be in (0, 0.5), got {eps}")
-        self.eps = float(eps)
+    key = "opacity_entropy"
 
     def forward(self, pred: Batch, target: Batch) -> Tensor:
         o = _get(pred, "opacity", "opacity_entropy", "pred").float().clamp(self.eps, 1.0 - self.eps)
