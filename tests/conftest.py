@@ -86,3 +86,17 @@ def static_body(vertices, faces):
             return BodyOutput(v, v[:, :0], v[:, :0], v.new_zeros(params.batch_size, 0, 4, 4))
 
     return StaticMesh()
+
+
+@pytest.fixture(scope="module")
+def ball_root(tmp_path_factory):
+    """A tiny dense-view dataset of a coloured ball (fast, no body render): 32 px, 3 train frames
+    x 2 sets x 4 views, 2 eval frames x 4 orthogonal views."""
+    from moremouse.data.generate import DenseViewGenerator
+    from test_data_fakes import BallSource, tiny_generation
+
+    root = tmp_path_factory.mktemp("dv") / "ds"
+    gen = DenseViewGenerator(tiny_generation(), {"name": "procedural"}, {"name": "synthetic", "seed": 0}, root,
+                             source=BallSource())
+    assert gen.run(progress=False)["complete"]
+    return root

@@ -6,19 +6,11 @@ import pytest
 import torch
 
 from moremouse.data import DenseViewDataModule, DenseViewDataset, cameras_from_sample, collate_scenes
-from moremouse.data.generate import DenseViewGenerator
 from moremouse.data.preprocess import mask_centroid_extent
 from moremouse.registry import build
-from test_data_fakes import BallSource, tiny_generation
+from test_data_fakes import tiny_generation
 
 BODY, PRIOR = {"name": "procedural"}, {"name": "synthetic", "seed": 0}
-
-
-@pytest.fixture(scope="module")
-def ball_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("dv") / "ds"
-    assert DenseViewGenerator(tiny_generation(), BODY, PRIOR, root, source=BallSource()).run(progress=False)["complete"]
-    return root
 
 
 def test_sample_shapes_ranges_and_distinct_views(ball_root):
@@ -64,6 +56,8 @@ def test_more_targets_collate_and_deterministic_eval(ball_root):
     assert ev[0]["input_view"] == ev[0]["input_view"]
     with pytest.raises(ValueError, match="num_target_views"):
         DenseViewDataset(str(ball_root), "train", num_target_views=4)
+    # None: every view but the input (4 orthogonal held-out views -> 3 targets)
+    assert DenseViewDataset(str(ball_root), "eval", num_target_views=None).num_target_views == 3
     with pytest.raises(FileNotFoundError, match="manifest"):
         DenseViewDataset(str(ball_root / "nope"), "train")
 

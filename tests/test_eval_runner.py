@@ -8,11 +8,7 @@ import torch.nn.functional as F
 
 from moremouse.baselines.base import ReconstructionMethod
 from moremouse.data import DenseViewDataset
-from moremouse.data.generate import DenseViewGenerator
 from moremouse.evaluation import EvalConfig, evaluate_methods
-from test_data_fakes import BallSource, tiny_generation
-
-BODY, PRIOR = {"name": "procedural"}, {"name": "synthetic", "seed": 0}
 
 
 class WhiteImage(ReconstructionMethod):
@@ -29,15 +25,8 @@ class WhiteImage(ReconstructionMethod):
         return {"rgb": torch.ones(v, h, w, 3), "mask": torch.zeros(v, h, w, 1)}
 
 
-@pytest.fixture(scope="module")
-def ball_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("dv") / "ds"
-    assert DenseViewGenerator(tiny_generation(), BODY, PRIOR, root, source=BallSource()).run(progress=False)["complete"]
-    return root
-
-
 def _expected_psnr(root, size):
-    ds = DenseViewDataset(root, "eval", num_target_views=3, deterministic=True, seed=0, input_fraction=0.75)
+    ds = DenseViewDataset(root, "eval", num_target_views=None, deterministic=True, seed=0, input_fraction=0.75)
     mses = []
     for i in range(len(ds)):
         t = ds[i]["target_rgb"].permute(0, 3, 1, 2)

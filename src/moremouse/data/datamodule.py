@@ -49,10 +49,8 @@ class DenseViewDataModule(L.LightningDataModule):
 
     def _make(self, split: str, **kw: Any) -> DenseViewDataset:
         s = self.sample
-        targets = int(s.get("num_target_views", 1))
-        if split == "eval":
-            # held-out scenes have few views (4 orthogonal): validate on every view but the input
-            targets = DenseViewDataset(str(self.root), split).num_views - 1
+        # held-out scenes have few views (4 orthogonal): validate on every view but the input
+        targets = None if split == "eval" else int(s.get("num_target_views", 1))
         return DenseViewDataset(str(self.root), split, num_target_views=targets,
                                 input_fraction=float(s.get("input_fraction", 0.75)),
                                 input_size=s.get("input_size"), seed=int(s.get("seed", 0)), **kw)

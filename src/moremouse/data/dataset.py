@@ -32,7 +32,8 @@ class DenseViewDataset(Dataset):
     Args:
         root: dataset folder (holds manifest.json and <split>/shard-*.tar).
         split: ``"train"`` or ``"eval"``.
-        num_target_views: target views per sample, all distinct from the input view.
+        num_target_views: target views per sample, all distinct from the input view; None =
+            every view but the input (the held-out scenes' protocol).
         input_fraction: bounding-box extent / image side after input preprocessing.
         input_size: (H, W) of the preprocessed input; default the rendered size.
         deterministic: pick views from ``seed + index`` (validation) instead of fresh randomness.
@@ -45,7 +46,7 @@ class DenseViewDataset(Dataset):
         input_view, target_views (long), frame, scene (long), image_size (2,) = (H, W).
     """
 
-    def __init__(self, root: str, split: str = "train", num_target_views: int = 1, input_fraction: float = 0.75,
+    def __init__(self, root: str, split: str = "train", num_target_views: Optional[int] = 1, input_fraction: float = 0.75,
                  input_size: Optional[Sequence[int]] = None, deterministic: bool = False, seed: int = 0,
                  scenes: Optional[Sequence[int]] = None, target_fields: Sequence[str] = TARGET_FIELDS) -> None:
         self.root = Path(root)
@@ -56,6 +57,8 @@ class DenseViewDataset(Dataset):
         self.reader = ShardReader(self.root / split, [s["index"] for s in info["shards"]])
         self.split, self.num_views = split, int(info["num_views"])
         self.background = manifest["generation"].get("source", {}).get("background", "white")
+        if num_target_views is None:
+            num_target_views = self.num_views - 1
         if not 1 <= num_target_views <= self.num_views - 1:
             raise ValueError(f"num_target_views must be in [1, {self.num_views - 1}] for {self.num_views}-view scenes, "
                              f"got {num_target_views}")

@@ -58,8 +58,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     Returns ``{method: summary}`` with ``psnr, ssim, lpips, iou`` (+ ``lpips_status``, reasons,
     ``count``, ``seconds_per_frame``). Writes a qualitative grid to ``out_dir/qualitative.png``.
     """
-    probe = DenseViewDataset(data_root, "eval", num_target_views=1)
-    ds = DenseViewDataset(data_root, "eval", num_target_views=probe.num_views - 1, deterministic=True,
+    ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
                           seed=cfg.seed, input_fraction=cfg.input_fraction)
     n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)

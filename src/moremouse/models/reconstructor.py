@@ -113,16 +113,6 @@ class MoReMouseNet(nn.Module):
         :meth:`moremouse.models.nerf_renderer.NeRFRenderer.forward` for ``pixels`` and the outputs."""
         return self.renderer(self.field, triplanes, cameras, pixels, **kwargs)
 
-    def world_to_model(self, input_R: Optional[Tensor]) -> Optional[Tensor]:
-        """Rotation Q (…,3,3) with X_model = Q · X_world, from the input camera's world-to-camera
-        rotation ``input_R`` (…,3,3); None in the ``world`` frame (identity)."""
-        if self.frame == "world":
-            return None
-        if input_R is None:
-            raise ValueError("this model reconstructs in the input-view frame (model.frame=input_view): "
-                             "pass the input camera's rotation to render world-frame target cameras")
-        return input_R  # canonical input rotation I: Q = Iᵀ · R_input
-
     def render_world(self, triplanes: Tensor, cameras: Union[Cameras, Sequence[Cameras]],
                      input_R: Optional[Tensor] = None, pixels: Optional[Tensor] = None,
                      **kwargs: Any) -> Dict[str, Tensor]:
@@ -133,12 +123,14 @@ class MoReMouseNet(nn.Module):
             input_R: (B,3,3) or (3,3) world-to-camera rotations of the input views (needed in
                 the ``input_view`` frame). Rendered normals come back in world coordinates.
         """
-        b = triplanes.shape[0]
-        if input_R is not None and input_R.dim() == 2:
-            input_R = input_R.expand(b, 3, 3)
-        Q = self.world_to_model(input_R)
-        if Q is None:
+        if self.frame == "world":
             return self.render(triplanes, cameras, pixels, **kwargs)
+        if input_R is None:
+            raise ValueError("this model reconstructs in the input-view frame (model.frame=input_view): "
+                             "pass the input camera's rotation to render world-frame target cameras")
+        # X_model = Q · X_world with Q = R_input: the input camera gets rotation I
+        b = triplanes.shape[0]
+        Q = input_R.expand(b, 3, 3) if input_R.dim() == 2 else input_R
         cams = [cameras] * b if isinstance(cameras, Cameras) else list(cameras)
         out = self.render(triplanes, [c.rotate_world(Q[i]) for i, c in enumerate(cams)], pixels, **kwargs)
         if "normal" in out:  # n_world = Qᵀ n_model, per batch element
