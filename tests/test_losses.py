@@ -196,3 +196,19 @@ def test_lpips_trunk_file_is_loaded(monkeypatch, tmp_path):
     monkeypatch.setenv(lpips_net.TRUNK_ENV, str(bad))
     with pytest.raises(ValueError, match="features.0.weight"):
         get_lpips()
+
+
+def test_ssim_loss_is_one_minus_the_metric():
+    from moremouse.metrics import ssim
+
+    term = build("loss", "ssim")
+    a, b = torch.rand(2, 16, 16, 3), torch.rand(2, 16, 16, 3)
+    assert term({"rgb": a}, {"rgb": a}).item() == pytest.approx(0.0, abs=1e-5)
+    assert term({"rgb": a}, {"rgb": b}).item() == pytest.approx(1 - ssim(a, b).mean().item(), rel=1e-6)
+    # a faint haze on a flat background costs SSIM much more than its squared error suggests
+    flat = torch.ones(1, 16, 16, 3)
+    haze = flat.clone()
+    haze[:, 4:12, 4:12] = 0.9
+    assert term({"rgb": haze}, {"rgb": flat}).item() > 0.1 > torch.mean((haze - flat) ** 2).item()
+    with pytest.raises(ValueError, match="patch_size"):
+        term({"rgb": torch.rand(2, 64, 1, 3)}, {"rgb": torch.rand(2, 64, 1, 3)})

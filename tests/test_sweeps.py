@@ -63,16 +63,18 @@ def test_paper_config_shapes():
 
 
 def test_paper_system_instantiates_with_paper_shapes():
-    """Build the paper-scale LightningModule (random-init encoder; LPIPS term dropped since its
-    ImageNet trunk is not available offline) and check its parameter shapes (the reduced-resolution
-    paper forward runs in tests/test_models*.py)."""
+    """Build the paper-scale LightningModule with its whole objective (random-init encoder; the
+    LPIPS trunk explicitly random since the ImageNet weights are not available offline) and check
+    its parameter shapes (the reduced-resolution paper forward runs in tests/test_models*.py)."""
     from moremouse.registry import build
 
     cfg = _resolve(_compose(["experiment=paper_full", "model.encoder.pretrained=null",
-                             "loss.terms.lpips.weight=0"]))
+                             "loss.terms.lpips.allow_random_trunk=true"]))
     system = build("system", cfg.system, model=cfg.model, loss=cfg.loss, optim=cfg.optim)
     counts = system.net.num_parameters()
     assert counts["encoder"] > 80e6  # dinov2-base: ~86M
     assert counts["total"] > counts["encoder"] + 30e6  # 12-layer 512-wide triplane transformer
     assert tuple(system.net.decoder.tokens.shape) == (1, 3 * 64 * 64, 512)  # triplane tokens 3x64x64, 512 ch
     assert system.net.decoder.out_channels == 80
+    assert set(system.criterion.terms) == {"mse", "lpips", "mask_bce", "smooth_l1", "depth"}
+    assert system.patch_size == 64 and system.rays_per_view is None  # LPIPS trains on random crops

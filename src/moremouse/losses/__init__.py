@@ -2,8 +2,8 @@
 
 from .composite import CompositeLoss
 from .lpips_net import LpipsHandle, LpipsUnavailable, get_lpips, lpips_or_reason
-from .perceptual import LPIPSLoss
+from .perceptual import LPIPSLoss, SSIMLoss
 from .terms import DepthLoss, MaskBCELoss, MSELoss, OpacityEntropyLoss, SmoothL1Loss
 
-__all__ = ["CompositeLoss", "LpipsHandle", "LpipsUnavailable", "get_lpips", "lpips_or_reason", "LPIPSLoss",
+__all__ = ["CompositeLoss", "LpipsHandle", "LpipsUnavailable", "get_lpips", "lpips_or_reason", "LPIPSLoss", "SSIMLoss",
            "DepthLoss", "MaskBCELoss", "MSELoss", "OpacityEntropyLoss", "SmoothL1Loss"]

@@ -1,4 +1,8 @@
-"""LPIPS (AlexNet) perceptual loss term; the network comes from :mod:`.lpips_net`."""
+"""Image-space loss terms: LPIPS (AlexNet; the network comes from :mod:`.lpips_net`) and D-SSIM.
+
+Both compare whole images (B,H,W,3), so with ray-subset training they need patches
+(``model.patch_size``), not scattered rays.
+"""
 
 from __future__ import annotations
 
@@ -34,4 +38,30 @@ class LPIPSLoss(nn.Module):
         return self._handle.distance(pred[self.key], target[self.key]).mean()
 
 
-__all__ = ["LPIPSLoss"]
+@register("loss", "ssim")
+class SSIMLoss(nn.Module):
+    """1 - mean_b SSIM(pred rgb, target rgb) with the evaluation metric's SSIM (Gaussian window 11).
+
+    Not in the paper's objective. SSIM compares local means, contrast and structure, so unlike the
+    per-pixel terms it penalises a translucent haze where the target is flat background; it is the
+    structural term that stays available when the LPIPS trunk cannot be downloaded.
+    """
+
+    def __init__(self, key: str = "rgb") -> None:
+        super().__init__()
+        self.key = key
+
+    def forward(self, pred: Dict[str, Tensor], target: Dict[str, Tensor]) -> Tensor:
+        from ..metrics.image import ssim  # metrics import the losses package: resolve at call time
+
+        for side, d in (("pred", pred), ("target", target)):
+            if d.get(self.key) is None:
+                raise ValueError(f"loss 'ssim' needs {side}[{self.key!r}]; {side} has keys {sorted(d)}")
+        p, t = pred[self.key], target[self.key]
+        if p.dim() != 4 or min(p.shape[1:3]) < 11:
+            raise ValueError(f"loss 'ssim' needs (B,H,W,C) images of at least 11x11 px, got {tuple(p.shape)} "
+                             "(with ray-subset training set model.patch_size >= 11 instead of rays_per_view)")
+        return 1.0 - ssim(p, t).mean()
+
+
+__all__ = ["LPIPSLoss", "SSIMLoss"]

@@ -13,7 +13,7 @@ from ..cameras import Cameras
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
-HINT_KEYS = ("render_resolution", "rays_per_view", "frame", "input_camera")
+HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera")
 #: ``world``: triplanes live in the dense-view scene frame (the network must infer the input
 #: viewpoint from the image); ``input_view``: the scene is rotated about the origin so that the
 #: input camera has rotation I (as in LRM / TripoSR: the triplanes are aligned with the input
@@ -48,9 +48,10 @@ class MoReMouseNet(nn.Module):
             ``encoder``, ``triplane_decoder``, ``field`` and ``volume_renderer``. The decoder's
             ``cross_attention_dim`` and the field's ``in_channels`` default to the widths of the
             component before them.
-        render_resolution, rays_per_view: training hints kept as attributes (the training step
-            renders target views at ``render_resolution``² and, when set, only ``rays_per_view``
-            random pixels of each).
+        render_resolution, rays_per_view, patch_size, patch_stride: training hints kept as
+            attributes. The training step renders target views at ``render_resolution``², or, when
+            set, only ``rays_per_view`` random pixels of each, or one random ``patch_size``² patch
+            of pixels ``patch_stride`` apart (at most one of the two).
         frame: the reconstruction frame, one of :data:`FRAMES` (default ``world``, the frame of
             checkpoints written before the option existed).
         input_camera: input-camera conditioning, one of :data:`INPUT_CAMERA` (default ``none``).
@@ -58,8 +59,13 @@ class MoReMouseNet(nn.Module):
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],
                  renderer: Mapping[str, Any], render_resolution: Optional[int] = None,
-                 rays_per_view: Optional[int] = None, frame: str = "world", input_camera: str = "none"):
+                 rays_per_view: Optional[int] = None, patch_size: Optional[int] = None, patch_stride: int = 1,
+                 frame: str = "world", input_camera: str = "none"):
         super().__init__()
+        if rays_per_view and patch_size:
+            raise ValueError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
+        if patch_size is not None and (int(patch_size) < 1 or int(patch_stride) < 1):
+            raise ValueError(f"model: patch_size and patch_stride must be >= 1, got {patch_size}, {patch_stride}")
         if frame not in FRAMES:
             raise ValueError(f"model.frame must be one of {FRAMES}, got {frame!r}")
         if input_camera not in INPUT_CAMERA:
@@ -75,6 +81,7 @@ class MoReMouseNet(nn.Module):
         self.renderer = build_from_cfg("volume_renderer", renderer)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
+        self.patch_size, self.patch_stride = patch_size, int(patch_stride)
 
     @classmethod
     def from_config(cls, cfg: Any, **overrides: Any) -> "MoReMouseNet":

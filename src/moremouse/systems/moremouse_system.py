@@ -22,7 +22,7 @@ from ..utils.config import plain_dict as _plain
 from ..utils.images import save_png, tile_grid
 from .optim import build_optimizer, build_scheduler
 from .rng import get_rng_state, set_rng_state
-from .targets import flatten_views, gather_pixels, resize_targets, sample_pixels, target_cameras
+from .targets import flatten_views, gather_pixels, resize_targets, sample_patches, sample_pixels, target_cameras
 
 log = logging.getLogger(__name__)
 
@@ -36,8 +36,8 @@ class MoReMouseSystem(L.LightningModule):
         loss: ``configs/loss/*.yaml`` node (``terms`` with weights).
         optim: ``{lr, weight_decay, betas, warmup_steps, total_steps, min_lr_ratio}``.
         visuals: ``{out_dir, max_scenes}`` for validation image grids (None out_dir = no PNGs).
-        fg_ray_fraction: with random-ray training, the share of rays drawn from the target
-            silhouettes (dilated by 2 px); the rest is uniform over the image.
+        fg_ray_fraction: with random-ray (or patch) training, the share of rays (patch centres)
+            drawn from the target silhouettes (dilated by 2 px); the rest is uniform over the image.
     """
 
     def __init__(self, model: Any, loss: Any, optim: Any, visuals: Optional[Any] = None,
@@ -52,9 +52,12 @@ class MoReMouseSystem(L.LightningModule):
         self.visuals = _plain(visuals)
         self.render_resolution = self.net.render_resolution
         self.rays_per_view = self.net.rays_per_view
-        if self.rays_per_view and "lpips" in self.criterion.terms:
-            raise ValueError("model.rays_per_view renders random pixels, but LPIPS needs whole images: "
-                             "set model.rays_per_view=null or drop the lpips loss term (weight 0)")
+        self.patch_size, self.patch_stride = self.net.patch_size, self.net.patch_stride
+        image_terms = sorted({"lpips", "ssim"} & set(self.criterion.terms))
+        if self.rays_per_view and image_terms:
+            raise ValueError(f"model.rays_per_view renders scattered pixels, but the loss terms {image_terms} need "
+                             "images: set model.rays_per_view=null and model.patch_size (random crops) or "
+                             "leave both null (whole renders), or drop those terms (weight 0)")
         self._val_batch: Optional[Dict[str, torch.Tensor]] = None
         self._val_psnr: list = []
 
@@ -64,18 +67,28 @@ class MoReMouseSystem(L.LightningModule):
         return self.net(images, cameras, pixels)
 
     def _render_batch(self, batch: Dict[str, torch.Tensor], random_rays: bool):
-        """Predictions and matching targets, both {key: (B,V,h,w,C)}."""
+        """Predictions and matching targets, both {key: (B,V,h,w,C)}.
+
+        ``random_rays``: render the training subset of each target view at its native resolution
+        (``rays_per_view`` pixels as an n×1 image, or one ``patch_size``² patch); otherwise whole
+        views at ``render_resolution``².
+        """
         tri = self.net.encode(batch["input_rgb"], batch["input_K_pre"])
         if random_rays:
             b, v, h, w, _ = batch["target_rgb"].shape
-            pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), device=tri.device,
-                                     mask=batch["target_mask"], fg_fraction=self.fg_ray_fraction)
+            common = dict(device=tri.device, mask=batch["target_mask"], fg_fraction=self.fg_ray_fraction)
+            if self.patch_size:
+                pix, idx = sample_patches(b, v, h, w, int(self.patch_size), self.patch_stride, **common)
+                shape = (int(self.patch_size), int(self.patch_size))
+            else:
+                pix, idx = sample_pixels(b, v, h, w, int(self.rays_per_view), **common)
+                shape = (idx.shape[-1], 1)  # an n×1 'image' per view
             cams = target_cameras(batch)
             pred = self.net.render_world(tri, cams, batch["input_R"], pix)
-            pred = {k: x.unsqueeze(3) for k, x in pred.items()}  # (B,V,n,1,C): an n×1 image per view
+            pred = {k: x.reshape(b, v, *shape, x.shape[-1]) for k, x in pred.items()}
             full = {k: batch[f"target_{k}"] for k in ("rgb", "mask", "depth", "embedding", "normal")
                     if f"target_{k}" in batch}
-            target = gather_pixels(full, idx)
+            target = {k: x.reshape(b, v, *shape, x.shape[-1]) for k, x in gather_pixels(full, idx).items()}
         else:
             cams = target_cameras(batch, self.render_resolution)
             pred = self.net.render_world(tri, cams, batch["input_R"])
@@ -84,7 +97,7 @@ class MoReMouseSystem(L.LightningModule):
 
     # -- steps --------------------------------------------------------------------------------
     def training_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        pred, target = self._render_batch(batch, random_rays=bool(self.rays_per_view))
+        pred, target = self._render_batch(batch, random_rays=bool(self.rays_per_view or self.patch_size))
         total, terms = self.criterion(flatten_views(pred), flatten_views(target))
         bs = batch["input_rgb"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=bs)

@@ -79,6 +79,32 @@ def sample_pixels(b: int, v: int, h: int, w: int, n: int, generator: Optional[to
     return xy, idx
 
 
+def sample_patches(b: int, v: int, h: int, w: int, size: int, stride: int = 1,
+                   generator: Optional[torch.Generator] = None, device=None, mask: Optional[Tensor] = None,
+                   fg_fraction: float = 0.0) -> Tuple[Tensor, Tensor]:
+    """One size×size patch of pixels ``stride`` apart per view: (B,V,size²,2) pixel centres and
+    (B,V,size²) flat indices, row-major (reshape the renders to (B,V,size,size,C)).
+
+    The patch centre is drawn like :func:`sample_pixels` draws a ray (``fg_fraction`` of the draws
+    from the dilated silhouette), then the window is shifted to lie inside the image. Whole patches
+    let image-space losses (SSIM, LPIPS) train on random crops instead of whole renders.
+    """
+    extent = (size - 1) * stride + 1
+    if size < 1 or stride < 1 or extent > min(h, w):
+        raise ValueError(f"patch {size}x{size} at stride {stride} spans {extent} px, which does not fit "
+                         f"a {h}x{w} target (need 1 <= size, 1 <= stride, (size-1)*stride+1 <= {min(h, w)})")
+    centre, _ = sample_pixels(b, v, h, w, 1, generator=generator, device=device, mask=mask, fg_fraction=fg_fraction)
+    c = centre[:, :, 0].floor().long()  # (B,V,2) x, y
+    hi = torch.tensor([w - extent, h - extent], device=c.device)
+    x0y0 = (c - extent // 2).clamp(min=0).minimum(hi)  # (B,V,2)
+    steps = torch.arange(size, device=c.device) * stride
+    gy, gx = torch.meshgrid(steps, steps, indexing="ij")
+    x = x0y0[..., 0, None] + gx.reshape(1, 1, -1)
+    y = x0y0[..., 1, None] + gy.reshape(1, 1, -1)
+    xy = torch.stack([x.float() + 0.5, y.float() + 0.5], -1)
+    return xy, y * w + x
+
+
 def gather_pixels(images: Dict[str, Tensor], idx: Tensor) -> Dict[str, Tensor]:
     """(B,V,H,W,C) images at flat pixel indices (B,V,n) -> (B,V,n,1,C) 'images' (n×1)."""
     out = {}

@@ -36,8 +36,13 @@ renderer:
   chunk_size: 4096
   normals: false
   checkpoint: true
+# training hints: validation renders whole target views at 128²; each training step renders one
+# random 64² patch of every 800² target on a stride-6 grid (4096 rays spanning 379 px, about the
+# mouse: a 128²-like crop) so the LPIPS term sees images. The paper does not say how rays are drawn.
 render_resolution: 128
-rays_per_view: 4096
+rays_per_view: null
+patch_size: 64
+patch_stride: 6
 # reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
 # the input viewpoint from the image); input_view = the scene rotated so the input camera has
 # rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)

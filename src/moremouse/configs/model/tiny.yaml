@@ -35,10 +35,12 @@ renderer:
   chunk_size: 8192
   normals: false
   checkpoint: false
-# training hints for the system: render target views at 64^2; train on 1024 random rays per view
-# (whole images, rays_per_view: null, are needed when the LPIPS term is on)
+# training hints for the system: validate on whole target views at 64^2; train on 1024 random rays
+# per view (image-space terms, LPIPS / SSIM, need patch_size (random crops) or whole renders instead)
 render_resolution: 64
 rays_per_view: 1024
+patch_size: null
+patch_stride: 1
 # reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
 # the input viewpoint from the image); input_view = the scene rotated so the input camera has
 # rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)
