@@ -45,3 +45,33 @@ def test_eval_resolution_renders_and_scores_at_that_size(ball_root, size):
     assert set(method.sizes) == {(side, side)}
     assert res["psnr"] == pytest.approx(_expected_psnr(ball_root, size), rel=1e-4)
     assert res["iou"] == pytest.approx(0.0, abs=1e-6)  # an empty prediction overlaps no hull pixel
+
+
+class GreyImage(WhiteImage):
+    label = "grey"
+
+    def predict(self, input_rgb, input_mask, cameras, input_camera=None):
+        out = super().predict(input_rgb, input_mask, cameras, input_camera)
+        return {"rgb": out["rgb"] * 0.5, "mask": out["mask"]}
+
+
+def test_paired_per_view_comparison_is_written(ball_root, tmp_path):
+    import csv
+    import json
+
+    from moremouse.evaluation import write_evaluation
+
+    res = evaluate_methods({"white": WhiteImage(), "grey": GreyImage()}, str(ball_root), EvalConfig(hull_resolution=16),
+                           progress=False)
+    views = res["white"]["per_view"]["views"]
+    assert len(views) == res["white"]["count"] == len(res["grey"]["per_view"]["psnr"])
+    paths = write_evaluation(res, tmp_path, "white")
+    rows = list(csv.DictReader(open(paths["per_view"])))
+    assert len(rows) == 2 * len(views) and {r["method"] for r in rows} == {"white", "grey"}
+    white = [float(r["psnr"]) for r in rows if r["method"] == "white"]
+    assert sum(white) / len(white) == pytest.approx(res["white"]["psnr"], rel=1e-9)
+    comp = json.loads((tmp_path / "all_methods.json").read_text())["grey"]["paired_vs_white"]
+    # the ball scenes are mostly white background: white beats grey on PSNR in every view
+    assert comp["psnr"]["wins"] == comp["psnr"]["n"] == len(views) and comp["psnr"]["ci95"][0] > 0
+    assert comp["lpips"] is None and "per_view" not in json.loads((tmp_path / "all_methods.json").read_text())["white"]
+    assert "white vs" in (tmp_path / "summary.md").read_text()

@@ -119,3 +119,18 @@ def test_summary_json(tmp_path):
     assert d["lpips"] is None and d["lpips_reason"] == "unavailable: no trunk"
     assert d["ssim"] == 0.9 and d["iou"] == 0.6 and d["notes"] == {"split": "eval"}
     assert d["lpips_status"] == "unavailable"
+
+
+def test_paired_difference_hand_values():
+    from moremouse.metrics import paired_difference
+
+    c = paired_difference([3.0, 2.0, 4.0], [1.0, 2.0, 1.0])
+    assert c["mean_diff"] == pytest.approx(5 / 3) and c["wins"] == 2 and c["ties"] == 1 and c["n"] == 3
+    sd = ((1 / 3) ** 2 + (5 / 3) ** 2 + (4 / 3) ** 2) ** 0.5 / 2 ** 0.5
+    assert c["ci95"] == pytest.approx([5 / 3 - 1.96 * sd / 3 ** 0.5, 5 / 3 + 1.96 * sd / 3 ** 0.5])
+    lower = paired_difference([0.1, 0.3], [0.2, 0.2], higher_is_better=False)  # LPIPS: lower wins
+    assert lower["wins"] == 1 and lower["mean_diff"] == pytest.approx(0.0)
+    assert paired_difference([float("inf"), 1.0], [2.0, 0.5])["n"] == 1  # non-finite pairs left out
+    assert paired_difference([], []) is None
+    with pytest.raises(ValueError, match="share the views"):
+        paired_difference([1.0], [1.0, 2.0])

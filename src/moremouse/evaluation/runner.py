@@ -18,7 +18,8 @@ from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..losses import lpips_or_reason
 from ..systems.targets import resize_targets
-from ..metrics import MetricSuite, carve_visual_hull, render_hull_masks, write_results_table, write_summary_json
+from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
+                       write_per_view_csv, write_results_table, write_summary_json)
 from ..utils.images import save_png, tile_grid
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,9 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     """Run every method on the evaluation split of the dense-view dataset at ``data_root``.
 
     Returns ``{method: summary}`` with ``psnr, ssim, lpips, iou`` (+ ``lpips_status``, reasons,
-    ``count``, ``seconds_per_frame``). Writes a qualitative grid to ``out_dir/qualitative.png``.
+    ``count``, ``seconds_per_frame``, ``per_view``: ``{views: [(scene, view)], <metric>: list}``,
+    the same views in the same order for every method). Writes a qualitative grid to
+    ``out_dir/qualitative.png``.
     """
     ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
                           seed=cfg.seed, input_fraction=cfg.input_fraction)
@@ -66,7 +69,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
         log.warning("LPIPS not computed: %s", lpips_status)
     suites = {name: MetricSuite(handle, lpips_reason=lpips_status) for name in methods}
     seconds = {name: 0.0 for name in methods}
-    preview_rows = []
+    preview_rows, views = [], []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         sample = ds[i]
         cams = cameras_from_sample(sample, "target")
@@ -77,6 +80,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
                                         int(cfg.resolution))["rgb"][0]
         in_cam = cameras_from_sample(sample, "input", preprocessed=True)
         scene = int(sample["scene"])
+        views += [(scene, int(v)) for v in sample["target_views"]]
         meta = ds.reader.meta(scene)
         all_cams = Cameras.from_dict(meta["cameras"])
         all_masks = torch.from_numpy(ds.reader.views(scene, list(range(ds.num_views)), ["mask"])["mask"]).float()
@@ -98,6 +102,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
         s = suite.summary()
         s["seconds_per_frame"] = seconds[name] / max(n, 1)
         s["label"] = getattr(methods[name], "label", name)
+        s["per_view"] = {"views": views, **{k: list(v) for k, v in suite.values.items()}}
         results[name] = s
     if out_dir is not None and preview_rows:
         save_png(Path(out_dir) / "qualitative.png", tile_grid(preview_rows))
@@ -107,9 +112,12 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
 def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, main_method: str,
                      notes: Optional[Mapping[str, Any]] = None) -> Dict[str, Path]:
     """``summary.json`` (main method: psnr, ssim, lpips, iou), ``results.{csv,md,png}`` (all methods),
-    ``summary.md`` (the markdown table + notes) and ``all_methods.json``."""
+    ``summary.md`` (the markdown table, the paired per-view comparison of the main method with
+    every other one, and notes), ``per_view.csv`` and ``all_methods.json`` (with the comparisons)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    per_view = {name: r["per_view"] for name, r in results.items() if r.get("per_view")}
+    results = {name: {k: v for k, v in r.items() if k != "per_view"} for name, r in results.items()}
     main = results[main_method]
     note = dict(notes or {})
     note.setdefault("lpips_status", main.get("lpips_status"))
@@ -118,6 +126,16 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     paths.update(write_results_table(results, out_dir, stem="results"))
     md = paths["md"].read_text()
     lines = [f"# Evaluation ({main.get('count')} views)", "", md, ""]
+    if main_method in per_view and len(per_view) > 1:
+        views = per_view[main_method]["views"]
+        if any(p["views"] != views for p in per_view.values()):
+            raise ValueError("write_evaluation: methods were scored on different views; cannot pair them")
+        paired = paired_comparisons(per_view, main_method)
+        for name, comp in paired.items():
+            results[name]["paired_vs_" + main_method] = comp
+        paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, per_view)
+        lines += [f"Paired over the {len(views)} views ({main_method} minus the other method; wins = views where "
+                  f"{main_method} is better):", "", paired_markdown(paired, main_method), ""]
     for k, v in note.items():
         lines.append(f"- {k}: {v}")
     from ..utils.paths import atomic_path
