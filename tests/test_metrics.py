@@ -134,3 +134,12 @@ def test_paired_difference_hand_values():
     assert paired_difference([], []) is None
     with pytest.raises(ValueError, match="share the views"):
         paired_difference([1.0], [1.0, 2.0])
+
+
+def test_paired_difference_ci_over_groups():
+    from moremouse.metrics import paired_difference
+
+    # two frames x two views: the interval is over the two frame means (+1 and +3), not four views
+    c = paired_difference([2.0, 2.0, 4.0, 4.0], [1.0, 1.0, 1.0, 1.0], groups=[7, 7, 9, 9])
+    assert c["n"] == 4 and c["n_groups"] == 2 and c["mean_diff"] == pytest.approx(2.0)
+    assert c["ci95"] == pytest.approx([2.0 - 1.96 * 2 ** 0.5 / 2 ** 0.5, 2.0 + 1.96])

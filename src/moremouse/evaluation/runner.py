@@ -134,8 +134,9 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
         for name, comp in paired.items():
             results[name]["paired_vs_" + main_method] = comp
         paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, per_view)
-        lines += [f"Paired over the {len(views)} views ({main_method} minus the other method; wins = views where "
-                  f"{main_method} is better):", "", paired_markdown(paired, main_method), ""]
+        lines += [f"Paired over the {len(views)} views ({main_method} minus the other method; 95% CI over the "
+                  f"{len({v[0] for v in views})} frames; wins = views where {main_method} is better):", "",
+                  paired_markdown(paired, main_method), ""]
     for k, v in note.items():
         lines.append(f"- {k}: {v}")
     from ..utils.paths import atomic_path
