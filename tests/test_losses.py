@@ -137,6 +137,8 @@ def test_loss_configs_compose(no_trunk):
     with initialize_config_module("moremouse.configs", version_base=None):
         paper = compose(config_name="loss/paper").loss
         noemb = compose(config_name="loss/no_embedding").loss
+        cpu = compose(config_name="loss/cpu").loss
+        cpu_noemb = compose(config_name="loss/cpu_no_embedding").loss
     w = {k: v.weight for k, v in paper.terms.items()}
     assert w == {"mse": 1.0, "lpips": 1.0, "mask_bce": 0.3, "smooth_l1": 0.2, "depth": 0.2}
     assert list(paper.terms.mse.channels) == ["rgb", "embedding"]
@@ -144,6 +146,12 @@ def test_loss_configs_compose(no_trunk):
     assert {k: v.weight for k, v in noemb.terms.items()} == w
     with pytest.raises(LpipsUnavailable, match="alexnet-owt-7be5be79.pth"):
         CompositeLoss.from_config(paper)  # the paper config refuses a random trunk
+    # the CPU objective: the paper's terms, LPIPS off, a stronger mask term, plus D-SSIM
+    wc = {k: v.weight for k, v in cpu.terms.items()}
+    assert wc.pop("ssim") > 0 and wc == {**w, "lpips": 0.0, "mask_bce": 3.0}
+    assert {k: v.weight for k, v in cpu_noemb.terms.items()} == {k: v.weight for k, v in cpu.terms.items()}
+    assert list(cpu.terms.mse.channels) == ["rgb", "embedding"] and list(cpu_noemb.terms.mse.channels) == ["rgb"]
+    assert set(CompositeLoss.from_config(cpu).terms) == {"mse", "mask_bce", "smooth_l1", "depth", "ssim"}
 
 
 def test_lpips_missing_trunk_message(no_trunk, tmp_path):

@@ -47,6 +47,9 @@ def test_ablation_pair_differs_only_in_embedding():
     assert "embedding" in full.loss.terms.mse.channels
     assert "embedding" not in ablation.loss.terms.mse.channels
     assert full.data == ablation.data and full.optim == ablation.optim
+    assert {k: v.weight for k, v in full.loss.terms.items()} == {k: v.weight for k, v in ablation.loss.terms.items()}
+    full.model.field.embedding_channels = 0
+    assert full.model == ablation.model
 
 
 def test_paper_config_shapes():

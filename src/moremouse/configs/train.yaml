@@ -17,7 +17,7 @@ task_name: train
 experiment_name: custom
 seed: 42
 system: moremouse          # registry kind "system"
-fg_ray_fraction: 0.5       # random-ray training: share of rays drawn from the target silhouettes
+fg_ray_fraction: 0.5       # ray-subset training: share of rays (patch centres) drawn from the target silhouettes
 ckpt_path: null            # a checkpoint of a previous run: resume it (optimizer, scheduler, step, RNG)
 checkpoint:
   every_n_steps: 250

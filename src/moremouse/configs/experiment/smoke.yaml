@@ -23,6 +23,7 @@ loss:
       weight: 0.0
 model:
   render_resolution: 16
+  patch_size: 12     # 12 px at stride 2 span 23 of the 32-px views
   renderer:
     num_samples: 8
 trainer:

@@ -35,12 +35,13 @@ renderer:
   chunk_size: 8192
   normals: false
   checkpoint: false
-# training hints for the system: validate on whole target views at 64^2; train on 1024 random rays
-# per view (image-space terms, LPIPS / SSIM, need patch_size (random crops) or whole renders instead)
+# training hints for the system: validate on whole target views at 64^2; train on one 32x32 patch
+# of pixels 2 apart per 128^2 target view (1024 rays spanning 63 px, about the mouse), so image-space
+# terms (SSIM, LPIPS) apply. rays_per_view: N (with patch_size: null) draws N scattered pixels instead.
 render_resolution: 64
-rays_per_view: 1024
-patch_size: null
-patch_stride: 1
+rays_per_view: null
+patch_size: 32
+patch_stride: 2
 # reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
 # the input viewpoint from the image); input_view = the scene rotated so the input camera has
 # rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)
