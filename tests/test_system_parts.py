@@ -132,6 +132,6 @@ def test_patch_training_renders_square_crops_of_the_targets(ball_root):
 
 def test_image_loss_terms_refuse_scattered_rays():
     with pytest.raises(ValueError, match=r"need images.*patch_size"):
-        _tiny_system(rays_per_view=64)
+        _tiny_system(rays_per_view=64, patch_size=None)
     with pytest.raises(ValueError, match="not both"):
         _tiny_system(rays_per_view=64, patch_size=8)

@@ -27,7 +27,8 @@ generation:
     include_poles: true # top-down and bottom-up views
     jitter: 0.0
   eval:
-    max_frames: 16
+    max_frames: 48      # 144 held-out views. With 16 frames the 95% interval of the model-minus-template
+                        # difference over frames was too wide to call either way (PSNR [-0.01, +1.96] dB)
     views: [front, back, left, right]
   scenes_per_shard: 25
 # Generation engine: single (default), or lightning (Trainer.predict, one shard per batch, DDP ranks).
