@@ -12,6 +12,7 @@ from torch import Tensor, nn
 
 from ..registry import register
 from .lpips_net import get_lpips
+from .terms import _get
 
 
 @register("loss", "lpips")
@@ -32,10 +33,8 @@ class LPIPSLoss(nn.Module):
         return self._handle.status
 
     def forward(self, pred: Dict[str, Tensor], target: Dict[str, Tensor]) -> Tensor:
-        for side, d in (("pred", pred), ("target", target)):
-            if d.get(self.key) is None:
-                raise ValueError(f"loss 'lpips' needs {side}[{self.key!r}]; {side} has keys {sorted(d)}")
-        return self._handle.distance(pred[self.key], target[self.key]).mean()
+        p, t = _get(pred, self.key, "lpips", "pred"), _get(target, self.key, "lpips", "target")
+        return self._handle.distance(p, t).mean()
 
 
 @register("loss", "ssim")
@@ -54,10 +53,7 @@ class SSIMLoss(nn.Module):
     def forward(self, pred: Dict[str, Tensor], target: Dict[str, Tensor]) -> Tensor:
         from ..metrics.image import ssim  # metrics import the losses package: resolve at call time
 
-        for side, d in (("pred", pred), ("target", target)):
-            if d.get(self.key) is None:
-                raise ValueError(f"loss 'ssim' needs {side}[{self.key!r}]; {side} has keys {sorted(d)}")
-        p, t = pred[self.key], target[self.key]
+        p, t = _get(pred, self.key, "ssim", "pred"), _get(target, self.key, "ssim", "target")
         if p.dim() != 4 or min(p.shape[1:3]) < 11:
             raise ValueError(f"loss 'ssim' needs (B,H,W,C) images of at least 11x11 px, got {tuple(p.shape)} "
                              "(with ray-subset training set model.patch_size >= 11 instead of rays_per_view)")
