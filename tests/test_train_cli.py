@@ -61,6 +61,17 @@ def test_resume_continues_same_run(smoke_run, shared_cache):
     assert max(first) <= 2 and min(second) >= 3 and max(second) == 4
 
 
+def test_new_run_refuses_a_folder_with_checkpoints(smoke_run, shared_cache):
+    tmp, run = smoke_run
+    before = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.train", "experiment=smoke", f"hydra.run.dir={run}"],
+                       capture_output=True, text=True, env=env, cwd=tmp, timeout=900)
+    assert r.returncode == 2 and "already holds the checkpoints" in r.stderr and "ckpt_path=" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == before
+
+
 def test_bad_override_is_one_clear_error(tmp_path):
     env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"))
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.train", "experiment=smoke", "ckpt_path=/nonexistent.ckpt",

@@ -29,7 +29,7 @@ def hydra_entry(config_name: str) -> Callable[[Callable[[DictConfig], object]], 
 
             try:
                 fn(cfg)
-            except (FileNotFoundError, ValueError, RegistryError, KeyboardInterrupt) as exc:
+            except (FileNotFoundError, FileExistsError, ValueError, RegistryError, KeyboardInterrupt) as exc:
                 import os
 
                 if os.environ.get("HYDRA_FULL_ERROR") == "1":

@@ -24,14 +24,23 @@ log = logging.getLogger("moremouse.train")
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:
-    """The run folder: Hydra's, or — when resuming — the folder of the checkpoint's run."""
+    """The run folder: Hydra's, or — when resuming — the folder of the checkpoint's run.
+
+    A new run refuses a folder that already holds checkpoints: training there would interleave
+    two runs' checkpoints (Lightning versions the names) and overwrite the first run's logs.
+    """
     if cfg.get("ckpt_path"):
         ckpt = Path(cfg.ckpt_path)
         if not ckpt.is_file():
             raise FileNotFoundError(f"ckpt_path not found: {ckpt}")
         if ckpt.parent.name == "checkpoints":
             return ckpt.parent.parent
-    return Path(cfg.paths.output_dir)
+    run_dir = Path(cfg.paths.output_dir)
+    if not cfg.get("ckpt_path") and any((run_dir / "checkpoints").glob("*.ckpt")):
+        raise FileExistsError(f"run directory {run_dir} already holds the checkpoints of a run: resume it with "
+                              f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'}, or train into a new folder "
+                              "(hydra.run.dir=...)")
+    return run_dir
 
 
 def run(cfg: DictConfig) -> dict:
