@@ -22,9 +22,9 @@ def paired_difference(main: Sequence[float], other: Sequence[float], higher_is_b
     when empty).
 
     ``wins`` counts views where ``main`` is better (by the metric's direction). ``ci95`` is the
-    normal-approximation interval m ± 1.96·s/√k over the k group means of the differences
-    (``groups``: one label per view, e.g. the scene; views of one frame share their input image,
-    so they are not independent); without groups every view is its own group. Non-finite pairs
+    normal-approximation interval mean ± 1.96·s/√k, s the standard deviation of the k group means
+    of the differences (``groups``: one label per view, e.g. the scene; views of one frame share
+    their input image, so they are not independent); without groups every view is its own group. Non-finite pairs
     (e.g. PSNR of identical images) are left out.
     """
     if len(main) != len(other) or (groups is not None and len(groups) != len(main)):
@@ -44,8 +44,9 @@ def paired_difference(main: Sequence[float], other: Sequence[float], higher_is_b
     m = sum(means) / k
     sd = math.sqrt(sum((x - m) ** 2 for x in means) / (k - 1)) if k > 1 else 0.0
     half = 1.96 * sd / math.sqrt(k)
+    mean = sum(diffs) / len(diffs)  # equals m when every group has as many views
     sign = 1.0 if higher_is_better else -1.0
-    return {"mean_diff": sum(diffs) / len(diffs), "ci95": [m - half, m + half],
+    return {"mean_diff": mean, "ci95": [mean - half, mean + half],
             "wins": sum(sign * d > 0 for d in diffs), "ties": sum(d == 0 for d in diffs), "n": len(diffs),
             "n_groups": k}
 
