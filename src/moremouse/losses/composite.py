@@ -13,7 +13,7 @@ Each entry's key is its label in the logged dict and, unless ``name`` is given, 
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from torch import Tensor, nn
 
@@ -51,6 +51,11 @@ class CompositeLoss(nn.Module):
         """Accept a DictConfig / dict with a ``terms`` mapping, or the mapping itself."""
         cfg = plain_dict(cfg)
         return cls(cfg["terms"] if "terms" in cfg else cfg)
+
+    @property
+    def image_terms(self) -> List[str]:
+        """Labels of the terms that compare whole images (``needs_images``: LPIPS, SSIM)."""
+        return [label for label, m in self.terms.items() if getattr(m, "needs_images", False)]
 
     @property
     def lpips_status(self) -> Optional[str]:

@@ -1,7 +1,7 @@
 """Image-space loss terms: LPIPS (AlexNet; the network comes from :mod:`.lpips_net`) and D-SSIM.
 
 Both compare whole images (B,H,W,3), so with ray-subset training they need patches
-(``model.patch_size``), not scattered rays.
+(``model.patch_size``), not scattered rays; ``needs_images`` tells the training system so.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ class LPIPSLoss(nn.Module):
     The frozen network is kept out of ``state_dict`` (it is not trained and would bloat every
     checkpoint) and follows the input's device. ``status`` tells where its trunk came from.
     """
+
+    needs_images = True
 
     def __init__(self, trunk: Optional[str] = None, allow_random_trunk: bool = False, key: str = "rgb") -> None:
         super().__init__()
@@ -45,6 +47,8 @@ class SSIMLoss(nn.Module):
     per-pixel terms it penalises a translucent haze where the target is flat background; it is the
     structural term that stays available when the LPIPS trunk cannot be downloaded.
     """
+
+    needs_images = True
 
     def __init__(self, key: str = "rgb") -> None:
         super().__init__()

@@ -24,8 +24,8 @@ def paired_difference(main: Sequence[float], other: Sequence[float], higher_is_b
     ``wins`` counts views where ``main`` is better (by the metric's direction). ``ci95`` is the
     normal-approximation interval mean ± 1.96·s/√k, s the standard deviation of the k group means
     of the differences (``groups``: one label per view, e.g. the scene; views of one frame share
-    their input image, so they are not independent); without groups every view is its own group. Non-finite pairs
-    (e.g. PSNR of identical images) are left out.
+    their input image, so they are not independent); without groups every view is its own group.
+    Non-finite pairs (e.g. PSNR of identical images) are left out.
     """
     if len(main) != len(other) or (groups is not None and len(groups) != len(main)):
         raise ValueError(f"paired_difference: {len(main)} and {len(other)} values"
@@ -93,8 +93,8 @@ def write_per_view_csv(path, views: Sequence[Sequence], per_view: Mapping[str, M
             w = csv.writer(f)
             w.writerow(["method", "scene", "view", *keys])
             for name, vals in per_view.items():
-                for i, (scene, view) in enumerate(views):
-                    row = [(vals.get(k) or [None] * len(views))[i] for k in keys]
+                columns = [vals.get(k) or [None] * len(views) for k in keys]  # unmeasured metric: empty cells
+                for (scene, view), row in zip(views, zip(*columns)):
                     w.writerow([name, scene, view, *["" if _num(v) is None else repr(float(v)) for v in row]])
     return path
 

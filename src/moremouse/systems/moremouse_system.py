@@ -53,7 +53,7 @@ class MoReMouseSystem(L.LightningModule):
         self.render_resolution = self.net.render_resolution
         self.rays_per_view = self.net.rays_per_view
         self.patch_size, self.patch_stride = self.net.patch_size, self.net.patch_stride
-        image_terms = sorted({"lpips", "ssim"} & set(self.criterion.terms))
+        image_terms = self.criterion.image_terms
         if self.rays_per_view and image_terms:
             raise ValueError(f"model.rays_per_view renders scattered pixels, but the loss terms {image_terms} need "
                              "images: set model.rays_per_view=null and model.patch_size (random crops) or "

@@ -93,8 +93,8 @@ def sample_patches(b: int, v: int, h: int, w: int, size: int, stride: int = 1,
     if size < 1 or stride < 1 or extent > min(h, w):
         raise ValueError(f"patch {size}x{size} at stride {stride} spans {extent} px, which does not fit "
                          f"a {h}x{w} target (need 1 <= size, 1 <= stride, (size-1)*stride+1 <= {min(h, w)})")
-    centre, _ = sample_pixels(b, v, h, w, 1, generator=generator, device=device, mask=mask, fg_fraction=fg_fraction)
-    c = centre[:, :, 0].floor().long()  # (B,V,2) x, y
+    _, centre = sample_pixels(b, v, h, w, 1, generator=generator, device=device, mask=mask, fg_fraction=fg_fraction)
+    c = torch.stack([centre[..., 0] % w, centre[..., 0] // w], -1)  # (B,V,2) column, row
     hi = torch.tensor([w - extent, h - extent], device=c.device)
     x0y0 = (c - extent // 2).clamp(min=0).minimum(hi)  # (B,V,2)
     steps = torch.arange(size, device=c.device) * stride
