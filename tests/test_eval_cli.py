@@ -20,8 +20,12 @@ def test_eval_template_only(tmp_path, shared_cache):
                         f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = list(csv.DictReader(open(tmp_path / "ev" / "results.csv")))
-    assert [row["method"] for row in rows] == ["template"]
-    assert float(rows[0]["psnr"]) > 10 and 0 < float(rows[0]["iou"]) <= 1
+    assert [row["method"] for row in rows] == ["template", "mean_target"]
+    for row in rows:
+        assert float(row["psnr"]) > 10 and 0 < float(row["iou"]) <= 1
+    # input-blind references by design: no input controls for them
+    views = {row["method"] for row in csv.DictReader(open(tmp_path / "ev" / "per_view.csv"))}
+    assert views == {"template", "mean_target"}
     assert (tmp_path / "ev" / "results.png").is_file() and (tmp_path / "ev" / "results.md").is_file()
 
 

@@ -67,11 +67,16 @@ def test_paired_per_view_comparison_is_written(ball_root, tmp_path):
     assert len(views) == res["white"]["count"] == len(res["grey"]["per_view"]["psnr"])
     paths = write_evaluation(res, tmp_path, "white")
     rows = list(csv.DictReader(open(paths["per_view"])))
-    assert len(rows) == 2 * len(views) and {r["method"] for r in rows} == {"white", "grey"}
+    # both read no image: each is also scored with the blank and shuffled inputs (method@control rows)
+    assert len(rows) == 6 * len(views)
+    assert {r["method"] for r in rows} == {"white", "grey", "white@blank", "white@shuffled", "grey@blank",
+                                          "grey@shuffled"}
     white = [float(r["psnr"]) for r in rows if r["method"] == "white"]
     assert sum(white) / len(white) == pytest.approx(res["white"]["psnr"], rel=1e-9)
     comp = json.loads((tmp_path / "all_methods.json").read_text())["grey"]["paired_vs_white"]
     # the ball scenes are mostly white background: white beats grey on PSNR in every view
     assert comp["psnr"]["wins"] == comp["psnr"]["n"] == len(views) and comp["psnr"]["ci95"][0] > 0
     assert comp["lpips"] is None and "per_view" not in json.loads((tmp_path / "all_methods.json").read_text())["white"]
-    assert "white vs" in (tmp_path / "summary.md").read_text()
+    md = (tmp_path / "summary.md").read_text()
+    assert "white vs" in md and "**input-blind**: white (`white`) does not beat its blank-input control" in md
+    assert json.loads((tmp_path / "summary.json").read_text())["input_blind"] == {"blank": True, "shuffled": True}

@@ -39,7 +39,14 @@ def test_outputs(smoke_run):
     assert summary["lpips"] is None and "alexnet" in summary["lpips_reason"].lower()
     assert summary["psnr"] > 0 and 0 <= summary["iou"] <= 1
     md = (run / "eval" / "summary.md").read_text()
-    assert "| moremouse |" in md and "| template |" in md
+    assert "| moremouse |" in md and "| template |" in md and "| mean_target |" in md
+    # the model is also scored with a blank and a shuffled input; the flags are booleans
+    assert "## Input controls" in md and "| blank input |" in md and "| shuffled input |" in md
+    assert set(summary["input_blind"]) == {"blank", "shuffled"}
+    assert all(isinstance(v, bool) for v in summary["input_blind"].values())
+    assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
+    views = {r["method"] for r in csv.DictReader(open(run / "eval" / "per_view.csv"))}
+    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "template", "mean_target"}
 
 
 def test_checkpoint_loads_weights_only(smoke_run):
@@ -93,5 +100,5 @@ def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
                        capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
-    assert set(rows) == {"moremouse", "template"}
+    assert set(rows) == {"moremouse", "template", "mean_target"}
     assert json.loads((out / "summary.json").read_text())["psnr"] == pytest.approx(float(rows["moremouse"]["psnr"]))

@@ -1,7 +1,10 @@
 """Compared reconstruction methods (registry kind ``baseline``). Plug-ins add more."""
 
 from .base import ReconstructionMethod
+from .builder import build_methods, scene_context
+from .mean_target import MeanTargetBaseline
 from .moremouse_method import MoReMouseMethod, load_network
 from .template import TemplateBaseline
 
-__all__ = ["ReconstructionMethod", "MoReMouseMethod", "TemplateBaseline", "load_network"]
+__all__ = ["ReconstructionMethod", "MoReMouseMethod", "TemplateBaseline", "MeanTargetBaseline", "load_network",
+           "build_methods", "scene_context"]

@@ -21,6 +21,10 @@ class ReconstructionMethod(abc.ABC):
 
     #: Short human-readable label for tables.
     label: str = "method"
+    #: Whether predictions depend on the input image. Evaluation scores every such method also
+    #: with blank and shuffled inputs (input controls) and flags it when it does not beat them;
+    #: references that ignore the image by design (template, mean_target) set False.
+    uses_image: bool = True
 
     @abc.abstractmethod
     def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,

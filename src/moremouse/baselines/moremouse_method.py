@@ -37,6 +37,7 @@ class MoReMouseMethod(ReconstructionMethod):
     """MoReMouse (triplane LRM + NeRF) from a checkpoint (``ckpt_path``) or an in-memory network."""
 
     label = "MoReMouse"
+    uses_image = True
 
     def __init__(self, ckpt_path: Optional[str] = None, net: Optional[nn.Module] = None, device: str = "cpu",
                  label: Optional[str] = None) -> None:
@@ -54,8 +55,9 @@ class MoReMouseMethod(ReconstructionMethod):
         self.net.eval()
         input_R = None if input_camera is None else input_camera.R[:1].to(self.device)
         input_K = None if input_camera is None else input_camera.K[:1].to(self.device)
+        input_t = None if input_camera is None else input_camera.t[:1].to(self.device)
         try:
-            tri = self.net.encode(input_rgb[None].to(self.device), input_K)
+            tri = self.net.encode(input_rgb[None].to(self.device), input_K, input_t)
             out = self.net.render_world(tri, cameras.to(self.device), input_R)
         finally:
             self.net.train(was_training)

@@ -25,6 +25,7 @@ class TemplateBaseline(ReconstructionMethod):
     """
 
     label = "template (rest pose)"
+    uses_image = False
 
     def __init__(self, body: Any, source: Optional[Dict[str, Any]] = None,
                  renderer: Optional[Dict[str, Any]] = None) -> None:

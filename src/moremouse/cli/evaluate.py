@@ -1,6 +1,6 @@
 """``moremouse-eval``: compare reconstruction methods on the held-out evaluation set (paper Table 1).
 
-    moremouse-eval ckpt=RUN/checkpoints/last.ckpt                 # MoReMouse vs. the template reference
+    moremouse-eval ckpt=RUN/checkpoints/last.ckpt                 # MoReMouse vs. template and mean_target
     moremouse-eval ckpt=A.ckpt +methods.ablation='{name: moremouse, ckpt_path: B.ckpt}'
     moremouse-eval data_root=/data/dense_view-xxxx ckpt=...        # an existing dataset folder
 
@@ -10,24 +10,25 @@ Writes results.csv, results.md, results.png (bar chart), qualitative.png, summar
 
 from __future__ import annotations
 
-import inspect
 import logging
 from pathlib import Path
 from typing import Any, Dict, Optional
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from ._hydra import hydra_entry
 
 log = logging.getLogger("moremouse.eval")
 
 
-def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
+                  context: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """{label: {name: <baseline key>, ...args}} -> {label: ReconstructionMethod}.
 
     Default specs: the ``methods`` mapping plus the ``ckpt`` shorthand. Baselines that take the
-    scene's ``body`` / ``source`` / ``renderer`` get the run's data config for them."""
-    from ..registry import REGISTRY, build_from_cfg
+    scene's ``body`` / ``pose_prior`` / ``generation`` / ``source`` / ``renderer`` get ``context``
+    (default: the run's data config, :func:`moremouse.baselines.scene_context`)."""
+    from ..baselines import build_methods as build, scene_context
     from ..utils.config import plain_dict
 
     if specs is None:
@@ -36,33 +37,29 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None) -> Di
             specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
         if not specs:
             raise ValueError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
-    context = {"body": OmegaConf.to_container(cfg.body, resolve=True),
-               "source": OmegaConf.to_container(cfg.data.generation.source, resolve=True),
-               "renderer": OmegaConf.to_container(cfg.data.generation.renderer, resolve=True)}
-    methods = {}
-    for label, spec in specs.items():
-        spec = dict(spec or {})
-        if "name" not in spec:
-            raise ValueError(f"method {label!r} needs a 'name' (baseline key; known: {', '.join(REGISTRY.keys('baseline'))})")
-        params = inspect.signature(REGISTRY.find("baseline", spec["name"])).parameters
-        extra = {k: v for k, v in context.items() if k in params and k not in spec}
-        methods[label] = build_from_cfg("baseline", spec, **extra)
-    return methods
+    if context is None:
+        context = scene_context(cfg.body, cfg.pose_prior, cfg.data.generation)
+    return build(specs, context)
 
 
 def run(cfg: DictConfig) -> Dict[str, Any]:
     import torch
 
+    from ..baselines import scene_context
     from ..data.generate import ensure_dataset
+    from ..data.shards import read_manifest
     from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
 
-    methods = build_methods(cfg)
+    context = None
     if cfg.get("data_root"):
         root = Path(cfg.data_root)
         if not (root / "manifest.json").is_file():
             raise FileNotFoundError(f"data_root {root} has no manifest.json (not a dense-view dataset)")
+        manifest = read_manifest(root)  # the scene references render the dataset's own scene
+        context = scene_context(manifest["body"], manifest["pose_prior"], manifest["generation"])
     else:
         root, _ = ensure_dataset(cfg.data, cfg.body, cfg.pose_prior, str(cfg.paths.data_dir))
+    methods = build_methods(cfg, context=context)
     out = Path(cfg.get("out") or cfg.paths.output_dir)
     with torch.no_grad():
         results = evaluate_methods(methods, str(root), EvalConfig.from_any(cfg.eval), out_dir=out)

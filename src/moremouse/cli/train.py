@@ -7,7 +7,8 @@
 
 Writes into the run directory: checkpoints/ (every N steps + last.ckpt), csv/version_0/metrics.csv,
 val_images/*.png (input | predicted novel views | ground truth, RGB and embedding), and
-eval/summary.json + eval/summary.md (+ results.csv/.png, qualitative.png).
+eval/summary.json + eval/summary.md (+ results.csv/.png, qualitative.png, per_view.csv; the model is
+also scored with blank and shuffled inputs and flagged input-blind when it does not beat them).
 """
 
 from __future__ import annotations
@@ -47,11 +48,10 @@ def run(cfg: DictConfig) -> dict:
     import lightning as L
     import torch
 
-    from ..baselines import MoReMouseMethod
+    from ..baselines import MoReMouseMethod, build_methods, scene_context
     from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
     from ..registry import build, build_from_cfg
     from ..systems.factory import build_trainer
-    from .evaluate import build_methods
 
     L.seed_everything(int(cfg.seed), workers=True)
     run_dir = resolve_run_dir(cfg)
@@ -73,7 +73,8 @@ def run(cfg: DictConfig) -> dict:
     if cfg.get("final_eval", True) and trainer.is_global_zero:
         ecfg = EvalConfig.from_any(cfg.get("eval"))
         methods = {"moremouse": MoReMouseMethod(net=system.net, label=f"MoReMouse ({cfg.get('experiment_name', 'run')})")}
-        methods.update(build_methods(cfg, {name: {"name": name} for name in cfg.get("eval_baselines") or []}))
+        methods.update(build_methods({name: {"name": name} for name in cfg.get("eval_baselines") or []},
+                                     scene_context(cfg.body, cfg.pose_prior, cfg.data.generation)))
         with torch.no_grad():
             results = evaluate_methods(methods, str(dm.root), ecfg, out_dir=run_dir / "eval")
         notes = {"experiment": cfg.get("experiment_name", "custom"), "global_step": int(trainer.global_step),

@@ -10,8 +10,11 @@ defaults:
 task_name: eval
 ckpt: null          # shorthand for methods.moremouse={name: moremouse, ckpt_path: ...}
 methods:            # label -> {name: <baseline registry key>, ...constructor args}
-  template:
+  template:         # rest-pose body model: ignores the image
     name: template
+  mean_target:      # per camera, the mean ground truth of training frames: the best constant prediction
+    name: mean_target
+    num_frames: 64  # training frames averaged (evenly spread); null = all
 data_root: null     # an existing dense-view dataset folder; null = the `data` config (generated if absent)
 out: null           # null = the Hydra run dir
 eval:
@@ -24,3 +27,6 @@ eval:
   allow_random_lpips_trunk: false
   preview_scenes: 4
   resolution: null         # square side methods render and are scored at; null = the stored views' size
+  controls: true           # input controls: score every method that reads its image also with a blank (white)
+                           # input and with the same view of another held-out frame (shuffled); flag it
+                           # input-blind when no real-minus-control PSNR / IoU / LPIPS interval clears zero

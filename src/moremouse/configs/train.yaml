@@ -23,7 +23,8 @@ checkpoint:
   every_n_steps: 250
   keep: -1                 # keep every periodic checkpoint (+ last.ckpt)
 final_eval: true           # evaluate on the held-out frames after training
-eval_baselines: [template] # trivial reference evaluated beside the model
+eval_baselines: [template, mean_target] # input-blind references evaluated beside the model: the rest-pose
+                           # template and the per-camera mean ground truth of training frames
 eval:
   max_scenes: null         # null = all evaluation frames
   hull_resolution: 64
@@ -34,3 +35,6 @@ eval:
   allow_random_lpips_trunk: false
   preview_scenes: 4
   resolution: null         # square side methods render and are scored at; null = the stored views' size
+  controls: true           # input controls: score the model (every method that reads its image) also with a
+                           # blank (white) input and with the same view of another held-out frame (shuffled);
+                           # flag it input-blind when no real-minus-control PSNR / IoU / LPIPS interval clears zero

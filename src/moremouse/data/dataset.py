@@ -88,11 +88,7 @@ class DenseViewDataset(Dataset):
         fields = sorted(set(self.target_fields) | {"rgb", "mask"})
         arr = self.reader.views(scene, views, fields)
         t = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arr.items()}
-        bg = _background_value(self.background)
-        img, mask, A = preprocess_input(t["rgb"][0], t["mask"][0], fraction=self.input_fraction,
-                                        out_size=self.input_size, background=bg)
-        out = {"input_rgb": img, "input_mask": mask, "input_transform": A, "input_K": cams.K[inp],
-               "input_K_pre": transform_intrinsics(cams.K[inp], A), "input_R": cams.R[inp], "input_t": cams.t[inp],
+        out = {**self._input_fields(t["rgb"][0], t["mask"][0], cams, inp),
                "target_K": cams.K[tgt], "target_R": cams.R[tgt], "target_t": cams.t[tgt],
                "input_view": torch.tensor(inp), "target_views": torch.tensor(tgt),
                "frame": torch.tensor(int(meta["frame"])), "scene": torch.tensor(scene),
@@ -100,6 +96,21 @@ class DenseViewDataset(Dataset):
         for f in self.target_fields:
             out[f"target_{f}"] = t[f][1:]
         return out
+
+    def input_view(self, scene: int, view: int) -> Dict[str, Tensor]:
+        """View ``view`` of scene ``scene`` (a reader index, see ``indices``) as a sample's input:
+        ``input_rgb, input_mask, input_transform, input_K, input_K_pre, input_R, input_t``,
+        preprocessed exactly as in :meth:`__getitem__`."""
+        cams = Cameras.from_dict(self.reader.meta(scene)["cameras"])
+        arr = self.reader.views(scene, [int(view)], ["rgb", "mask"])
+        rgb, mask = (torch.from_numpy(np.ascontiguousarray(arr[k][0])) for k in ("rgb", "mask"))
+        return self._input_fields(rgb, mask, cams, int(view))
+
+    def _input_fields(self, rgb: Tensor, mask: Tensor, cams: Cameras, view: int) -> Dict[str, Tensor]:
+        img, m, A = preprocess_input(rgb, mask, fraction=self.input_fraction, out_size=self.input_size,
+                                     background=_background_value(self.background))
+        return {"input_rgb": img, "input_mask": m, "input_transform": A, "input_K": cams.K[view],
+                "input_K_pre": transform_intrinsics(cams.K[view], A), "input_R": cams.R[view], "input_t": cams.t[view]}
 
 
 def _background_value(spec: Any) -> Any:

@@ -1,6 +1,7 @@
 """Evaluate methods as in the paper: one input view per held-out frame, the other orthogonal
 views synthesised; PSNR / SSIM / LPIPS against the rendered ground truth and IoU of the predicted
-masks against the visual hull carved from all ground-truth masks of that frame."""
+masks against the visual hull carved from all ground-truth masks of that frame. Methods that read
+their image are also scored with blank and shuffled inputs (input controls, :mod:`.controls`)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, Mapping, Optional, Tuple
 
 import torch
+from torch import Tensor
 from tqdm import tqdm
 
 from ..cameras import Cameras
@@ -21,6 +23,8 @@ from ..systems.targets import resize_targets
 from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
                        write_per_view_csv, write_results_table, write_summary_json)
 from ..utils.images import save_png, tile_grid
+from .control_report import controls_markdown, flagged_methods, summarize_controls
+from .controls import CONTROLS, ControlInput, control_inputs, uses_image
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +44,9 @@ class EvalConfig:
     # square side at which methods render and are scored; None = the stored views' size. Ground
     # truth is area-averaged to it (as the training targets), the hull masks are rendered at it.
     resolution: Optional[int] = None
+    # input controls: also score every method that reads its image (``uses_image``) with a blank
+    # and a shuffled input (:mod:`.controls`) and flag it input-blind when it does not beat them
+    controls: bool = True
 
     @classmethod
     def from_any(cls, cfg: Any) -> "EvalConfig":
@@ -52,14 +59,36 @@ class EvalConfig:
         return cls(**d)
 
 
+def _scene_views(ds: DenseViewDataset, sample: Mapping[str, Any], cfg: EvalConfig) -> Tuple[Cameras, Tensor, Tensor]:
+    """A sample's target cameras, ground-truth RGB (at ``cfg.resolution``) and visual-hull masks."""
+    cams = cameras_from_sample(sample, "target")
+    target_rgb = sample["target_rgb"]
+    if cfg.resolution is not None:
+        cams = cams.resized(int(cfg.resolution), int(cfg.resolution))
+        target_rgb = resize_targets({"target_rgb": target_rgb[None], "target_mask": sample["target_mask"][None]},
+                                    int(cfg.resolution))["rgb"][0]
+    scene = int(sample["scene"])
+    all_cams = Cameras.from_dict(ds.reader.meta(scene)["cameras"])
+    all_masks = torch.from_numpy(ds.reader.views(scene, list(range(ds.num_views)), ["mask"])["mask"]).float()
+    hull = carve_visual_hull(all_masks, all_cams, (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), resolution=cfg.hull_resolution)
+    return cams, target_rgb, render_hull_masks(hull, cams, step=cfg.hull_step)
+
+
+def _real_input(sample: Mapping[str, Any]) -> ControlInput:
+    camera = cameras_from_sample(sample, "input", preprocessed=True)
+    return ControlInput(sample["input_rgb"], sample["input_mask"], camera, int(sample["scene"]))
+
+
 def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig, out_dir: Optional[Path] = None,
                      progress: bool = True) -> Dict[str, Dict[str, Any]]:
     """Run every method on the evaluation split of the dense-view dataset at ``data_root``.
 
     Returns ``{method: summary}`` with ``psnr, ssim, lpips, iou`` (+ ``lpips_status``, reasons,
     ``count``, ``seconds_per_frame``, ``per_view``: ``{views: [(scene, view)], <metric>: list}``,
-    the same views in the same order for every method). Writes a qualitative grid to
-    ``out_dir/qualitative.png``.
+    the same views in the same order for every method). With ``cfg.controls`` every method that
+    reads its image (:func:`uses_image`) also has ``controls``: ``{"blank" | "shuffled": summary
+    with per_view}``, the same views scored with the control inputs of :mod:`.controls`. Writes a
+    qualitative grid to ``out_dir/qualitative.png``.
     """
     ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
                           seed=cfg.seed, input_fraction=cfg.input_fraction)
@@ -67,73 +96,92 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)
     if handle is None:
         log.warning("LPIPS not computed: %s", lpips_status)
-    suites = {name: MetricSuite(handle, lpips_reason=lpips_status) for name in methods}
+    controlled = [name for name, m in methods.items() if cfg.controls and uses_image(m)]
+    if controlled and n < 2:
+        log.warning("input controls: %d evaluated scene(s); the shuffled control is the scene's own input", n)
+    runs = [(name, None) for name in methods] + [(name, c) for name in controlled for c in CONTROLS]
+    suites = {run: MetricSuite(handle, lpips_reason=lpips_status) for run in runs}
     seconds = {name: 0.0 for name in methods}
     preview_rows, views = [], []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         sample = ds[i]
-        cams = cameras_from_sample(sample, "target")
-        target_rgb = sample["target_rgb"]
-        if cfg.resolution is not None:
-            cams = cams.resized(int(cfg.resolution), int(cfg.resolution))
-            target_rgb = resize_targets({"target_rgb": target_rgb[None], "target_mask": sample["target_mask"][None]},
-                                        int(cfg.resolution))["rgb"][0]
-        in_cam = cameras_from_sample(sample, "input", preprocessed=True)
-        scene = int(sample["scene"])
-        views += [(scene, int(v)) for v in sample["target_views"]]
-        meta = ds.reader.meta(scene)
-        all_cams = Cameras.from_dict(meta["cameras"])
-        all_masks = torch.from_numpy(ds.reader.views(scene, list(range(ds.num_views)), ["mask"])["mask"]).float()
-        hull = carve_visual_hull(all_masks, all_cams, (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0),
-                                 resolution=cfg.hull_resolution)
-        hull_masks = render_hull_masks(hull, cams, step=cfg.hull_step)
+        cams, target_rgb, hull_masks = _scene_views(ds, sample, cfg)
+        views += [(int(sample["scene"]), int(v)) for v in sample["target_views"]]
+        inputs = {None: _real_input(sample), **(control_inputs(ds, sample, i, n) if controlled else {})}
         row = [sample["input_rgb"]]
-        for name, method in methods.items():
+        for name, control in runs:
+            inp = inputs[control]
             t0 = time.perf_counter()
-            pred = method.predict(sample["input_rgb"], sample["input_mask"], cams, input_camera=in_cam)
-            seconds[name] += time.perf_counter() - t0
-            suites[name].update(pred["rgb"].float(), target_rgb, pred["mask"].float(), hull_masks)
-            if i < cfg.preview_scenes:
-                row += list(pred["rgb"])
+            pred = methods[name].predict(inp.rgb, inp.mask, cams, input_camera=inp.camera)
+            suites[(name, control)].update(pred["rgb"].float(), target_rgb, pred["mask"].float(), hull_masks)
+            if control is None:
+                seconds[name] += time.perf_counter() - t0
+                row += list(pred["rgb"]) if i < cfg.preview_scenes else []
         if i < cfg.preview_scenes:
             preview_rows.append(row + list(target_rgb))
-    results = {}
-    for name, suite in suites.items():
+    results: Dict[str, Dict[str, Any]] = {}
+    for (name, control), suite in suites.items():
         s = suite.summary()
-        s["seconds_per_frame"] = seconds[name] / max(n, 1)
-        s["label"] = getattr(methods[name], "label", name)
         s["per_view"] = {"views": views, **{k: list(v) for k, v in suite.values.items()}}
-        results[name] = s
+        if control is None:
+            s["seconds_per_frame"] = seconds[name] / max(n, 1)
+            s["label"] = getattr(methods[name], "label", name)
+            results[name] = s
+        else:
+            results[name].setdefault("controls", {})[control] = s
     if out_dir is not None and preview_rows:
         save_png(Path(out_dir) / "qualitative.png", tile_grid(preview_rows))
     return results
 
 
+def _split_results(results: Mapping[str, Mapping[str, Any]]):
+    """-> (per-view lists per method and per ``method@control``, results without per-view lists,
+    with ``input_controls`` / ``input_blind`` for the methods scored with controls)."""
+    per_view = {name: r["per_view"] for name, r in results.items() if r.get("per_view")}
+    out = {}
+    for name, r in results.items():
+        out[name] = {k: v for k, v in r.items() if k not in ("per_view", "controls")}
+        if r.get("controls") and name in per_view:
+            ctrl = summarize_controls(per_view[name], r["controls"])
+            out[name]["input_controls"] = ctrl
+            out[name]["input_blind"] = {c: v["input_blind"] for c, v in ctrl.items()}
+    controls_pv = {f"{name}@{c}": s["per_view"] for name, r in results.items() if name in per_view
+                   for c, s in (r.get("controls") or {}).items()}
+    return per_view, controls_pv, out
+
+
 def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, main_method: str,
                      notes: Optional[Mapping[str, Any]] = None) -> Dict[str, Path]:
-    """``summary.json`` (main method: psnr, ssim, lpips, iou), ``results.{csv,md,png}`` (all methods),
-    ``summary.md`` (the markdown table, the paired per-view comparison of the main method with
-    every other one, and notes), ``per_view.csv`` and ``all_methods.json`` (with the comparisons)."""
+    """``summary.json`` (main method: psnr, ssim, lpips, iou, and its input controls), ``results.{csv,md,png}``
+    (all methods), ``summary.md`` (the markdown table, the input controls with the input-blind flags,
+    the paired per-view comparison of the main method with every other one, and notes),
+    ``per_view.csv`` (methods and ``method@control`` runs) and ``all_methods.json`` (with the
+    comparisons, ``input_controls`` and ``input_blind``)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    per_view = {name: r["per_view"] for name, r in results.items() if r.get("per_view")}
-    results = {name: {k: v for k, v in r.items() if k != "per_view"} for name, r in results.items()}
+    per_view, controls_pv, results = _split_results(results)
     main = results[main_method]
     note = dict(notes or {})
     note.setdefault("lpips_status", main.get("lpips_status"))
     note.setdefault("views", main.get("count"))
+    blind = flagged_methods(results)
+    for name, controls in blind.items():
+        log.warning("INPUT-BLIND: %s does not beat its %s-input control(s) (see summary.md)", name, ", ".join(controls))
+    if blind:
+        note.setdefault("input_blind", "; ".join(f"{n}: {', '.join(c)}" for n, c in blind.items()))
     paths = {"summary": write_summary_json(out_dir / "summary.json", main, note)}
     paths.update(write_results_table(results, out_dir, stem="results"))
-    md = paths["md"].read_text()
-    lines = [f"# Evaluation ({main.get('count')} views)", "", md, ""]
-    if main_method in per_view and len(per_view) > 1:
+    lines = [f"# Evaluation ({main.get('count')} views)", "", paths["md"].read_text(), ""]
+    lines += controls_markdown(results)
+    if main_method in per_view:
         views = per_view[main_method]["views"]
-        if any(p["views"] != views for p in per_view.values()):
+        if any(p["views"] != views for p in [*per_view.values(), *controls_pv.values()]):
             raise ValueError("write_evaluation: methods were scored on different views; cannot pair them")
+        paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, {**per_view, **controls_pv})
+    if main_method in per_view and len(per_view) > 1:
         paired = paired_comparisons(per_view, main_method)
         for name, comp in paired.items():
             results[name]["paired_vs_" + main_method] = comp
-        paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, per_view)
         lines += [f"Paired over the {len(views)} views ({main_method} minus the other method; 95% CI over the "
                   f"{len({v[0] for v in views})} frames; wins = views where {main_method} is better):", "",
                   paired_markdown(paired, main_method), ""]

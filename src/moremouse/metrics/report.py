@@ -126,7 +126,8 @@ def read_results_csv(path) -> Dict[str, Dict[str, Optional[float]]]:
 
 
 def write_summary_json(path, metrics: Mapping, notes: Optional[Mapping] = None) -> Path:
-    """Write ``{psnr, ssim, lpips, iou, lpips_status, ...reasons, notes}`` as strict JSON.
+    """Write ``{psnr, ssim, lpips, iou, lpips_status, ...reasons, notes}`` as strict JSON (plus
+    ``count``, ``input_blind`` and ``input_controls`` when ``metrics`` has them).
 
     A metric that is missing or non-finite (e.g. PSNR of identical images) is written as null, with a
     ``<key>_reason``; LPIPS null always carries ``lpips_reason``.
@@ -140,7 +141,7 @@ def write_summary_json(path, metrics: Mapping, notes: Optional[Mapping] = None) 
             given = metrics.get(f"{k}_reason")
             out[f"{k}_reason"] = given or ("not measured" if raw is None else f"non-finite value {raw!r}")
     out["lpips_status"] = metrics.get("lpips_status", "unknown" if out["lpips"] is None else "unreported")
-    for extra in ("count",):
+    for extra in ("count", "input_blind", "input_controls"):
         if extra in metrics:
             out[extra] = metrics[extra]
     out["notes"] = dict(notes or {})

@@ -40,6 +40,8 @@ class ImageEncoder(nn.Module):
     """Shared preprocessing: layout, resize to ``image_size``, ImageNet normalisation."""
 
     out_dim: int
+    #: (h, w) of the row-major patch grid that ends the token sequence
+    grid_size: tuple
 
     def __init__(self, image_size: Optional[int]):
         super().__init__()
@@ -79,6 +81,8 @@ class Dinov2Encoder(ImageEncoder):
         else:
             self.model = _load_dinov2(Dinov2Model, str(pretrained), local_files_only)
         self.out_dim = int(self.model.config.hidden_size)
+        side = int(self.image_size) // int(self.model.config.patch_size)
+        self.grid_size = (side, side)  # the patch tokens follow the CLS token, row-major
         self.freeze = freeze
         if freeze:
             self.model.requires_grad_(False)
@@ -131,6 +135,7 @@ class ViTTinyEncoder(ImageEncoder):
         self.out_dim = dim
         self.patch = nn.Conv2d(3, dim, patch_size, stride=patch_size)
         n = (image_size // patch_size) ** 2
+        self.grid_size = (image_size // patch_size, image_size // patch_size)  # patch tokens after CLS
         self.cls = nn.Parameter(torch.zeros(1, 1, dim))
         self.pos = nn.Parameter(torch.randn(1, 1 + n, dim) * 0.02)
         self.blocks = nn.ModuleList(TransformerBlock(dim, heads, dim // heads, mlp_ratio=mlp_ratio, qkv_bias=True)

@@ -10,10 +10,11 @@ from torch import Tensor, nn
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
 from ..cameras import Cameras
+from .lifting import LIFTS, ProjectiveLift
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
-HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera")
+HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera", "lift")
 #: ``world``: triplanes live in the dense-view scene frame (the network must infer the input
 #: viewpoint from the image); ``input_view``: the scene is rotated about the origin so that the
 #: input camera has rotation I (as in LRM / TripoSR: the triplanes are aligned with the input
@@ -55,12 +56,15 @@ class MoReMouseNet(nn.Module):
         frame: the reconstruction frame, one of :data:`FRAMES` (default ``world``, the frame of
             checkpoints written before the option existed).
         input_camera: input-camera conditioning, one of :data:`INPUT_CAMERA` (default ``none``).
+        lift: ``none`` (paper: learned triplane queries only) or ``project`` (non-paper, needs
+            ``frame: input_view``): the queries also get the patch features at their projection
+            into the input image, see :mod:`moremouse.models.lifting`.
     """
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],
                  renderer: Mapping[str, Any], render_resolution: Optional[int] = None,
                  rays_per_view: Optional[int] = None, patch_size: Optional[int] = None, patch_stride: int = 1,
-                 frame: str = "world", input_camera: str = "none"):
+                 frame: str = "world", input_camera: str = "none", lift: str = "none"):
         super().__init__()
         if rays_per_view and patch_size:
             raise ValueError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
@@ -70,7 +74,12 @@ class MoReMouseNet(nn.Module):
             raise ValueError(f"model.frame must be one of {FRAMES}, got {frame!r}")
         if input_camera not in INPUT_CAMERA:
             raise ValueError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
-        self.frame, self.input_camera = frame, input_camera
+        if lift not in LIFTS:
+            raise ValueError(f"model.lift must be one of {LIFTS}, got {lift!r}")
+        if lift != "none" and frame != "input_view":
+            raise ValueError(f"model.lift={lift} places triplane tokens in the input image, which needs "
+                             "model.frame=input_view (in the world frame the input viewpoint is unknown)")
+        self.frame, self.input_camera, self.lift = frame, input_camera, lift
         self.encoder = build_from_cfg("encoder", encoder)
         dec = plain_dict(decoder)
         dec.setdefault("cross_attention_dim", self.encoder.out_dim)
@@ -80,6 +89,10 @@ class MoReMouseNet(nn.Module):
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
+        self.lifter = None
+        if lift == "project":
+            self.lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.channels, self.decoder.plane_size,
+                                         float(plain_dict(field).get("radius", 0.87)))
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
         self.patch_size, self.patch_stride = patch_size, int(patch_stride)
 
@@ -101,18 +114,25 @@ class MoReMouseNet(nn.Module):
     def embedding_channels(self) -> int:
         return int(getattr(self.field, "embedding_channels", 0))
 
-    def encode(self, images: Tensor, input_K: Optional[Tensor] = None) -> Tensor:
+    def encode(self, images: Tensor, input_K: Optional[Tensor] = None, input_t: Optional[Tensor] = None) -> Tensor:
         """images (B, H, W, 3) channel-last (or (B, 3, H, W)) in [0, 1], any size (the encoder
         resizes) -> triplanes (B, 3, C_out, H_t, W_t). ``input_K`` (B,3,3): intrinsics of the
-        images as given (after preprocessing), needed with ``input_camera: intrinsics``."""
+        images as given (after preprocessing), needed with ``input_camera: intrinsics`` and
+        ``lift: project``; ``input_t`` (B,3): the input camera's translation (``lift: project``)."""
         tokens = self.encoder(images)
+        h, w = images.shape[1:3] if images.shape[-1] == 3 else images.shape[2:4]
+        bias = None
+        if self.lifter is not None:
+            if input_K is None or input_t is None:
+                raise ValueError("this model lifts image features through the input camera (model.lift=project): "
+                                 "pass the preprocessed input intrinsics (input_K_pre) and translation (input_t)")
+            bias = self.lifter(tokens, self.encoder.grid_size, input_K, input_t, (h, w))
         if self.camera_token is not None:
             if input_K is None:
                 raise ValueError("this model is conditioned on the input camera (model.input_camera=intrinsics): "
                                  "pass the intrinsics of the preprocessed input image (input_K_pre)")
-            h, w = images.shape[1:3] if images.shape[-1] == 3 else images.shape[2:4]
             tokens = torch.cat([tokens, self.camera_token(input_K.expand(tokens.shape[0], 3, 3), h, w)], 1)
-        return self.decoder(tokens)
+        return self.decoder(tokens) if bias is None else self.decoder(tokens, bias)
 
     def render(self, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
                **kwargs: Any) -> Dict[str, Tensor]:
@@ -147,9 +167,10 @@ class MoReMouseNet(nn.Module):
         return out
 
     def forward(self, images: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
-                input_K: Optional[Tensor] = None, **kwargs: Any) -> Dict[str, Tensor]:
+                input_K: Optional[Tensor] = None, input_t: Optional[Tensor] = None,
+                **kwargs: Any) -> Dict[str, Tensor]:
         """encode + render (cameras in the model frame); the dict also holds ``triplanes``."""
-        triplanes = self.encode(images, input_K)
+        triplanes = self.encode(images, input_K, input_t)
         out = self.render(triplanes, cameras, pixels, **kwargs)
         out["triplanes"] = triplanes
         return out
@@ -157,7 +178,7 @@ class MoReMouseNet(nn.Module):
     def num_parameters(self, trainable_only: bool = False) -> Dict[str, int]:
         """Parameter counts per component and in total."""
         counts = {}
-        for name in ("encoder", "decoder", "field", "renderer", "camera_token"):
+        for name in ("encoder", "decoder", "field", "renderer", "camera_token", "lifter"):
             if getattr(self, name) is None:
                 continue
             ps = getattr(self, name).parameters()

@@ -7,6 +7,8 @@ transposed convolution (kernel = stride = ``upsample``) to (B, 3, C_out, P·up, 
 
 from __future__ import annotations
 
+from typing import Optional
+
 import torch
 from torch import Tensor, nn
 from torch.utils.checkpoint import checkpoint
@@ -46,9 +48,15 @@ class TriplaneTransformer(nn.Module):
     def resolution(self) -> int:
         return self.plane_size * self.upsample
 
-    def forward(self, context: Tensor) -> Tensor:
+    def forward(self, context: Tensor, query_bias: Optional[Tensor] = None) -> Tensor:
+        """``query_bias`` (B, 3·P², channels): added to the learned tokens (e.g. a projective lift)."""
         b = context.shape[0]
         x = self.tokens.expand(b, -1, -1)
+        if query_bias is not None:
+            if query_bias.shape[1:] != self.tokens.shape[1:]:
+                raise ValueError(f"query_bias must be (B, {self.tokens.shape[1]}, {self.channels}), "
+                                 f"got {tuple(query_bias.shape)}")
+            x = x + query_bias
         for blk in self.blocks:
             if self.gradient_checkpointing and self.training and torch.is_grad_enabled():
                 x = checkpoint(blk, x, context, use_reentrant=False)

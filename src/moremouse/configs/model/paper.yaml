@@ -50,3 +50,7 @@ frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)
 input_camera: none
+# query lift (not in the paper): none = learned triplane queries only (paper); project = each
+# query also gets the image patch features at its projection into the input image (needs
+# frame: input_view; see moremouse.models.lifting)
+lift: none
