@@ -17,7 +17,7 @@ def installed(tmp_path_factory):
     return pip_install_target(ROOT, tmp_path_factory.mktemp("wheel_site"), "non-editable pip install")
 
 
-@pytest.mark.parametrize("module", ["train", "capture", "embed", "render", "evaluate"])
+@pytest.mark.parametrize("module", ["train", "capture", "embed", "render", "evaluate", "eval_real"])
 def test_mains_find_configs_outside_repo(installed, tmp_path, module):
     env = dict(os.environ, PYTHONPATH=str(installed))
     code = (f"import sys, moremouse; assert moremouse.__file__.startswith({str(installed)!r}), moremouse.__file__; "

@@ -16,7 +16,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -39,17 +39,46 @@ def frame0_cameras(assets_root: Optional[os.PathLike] = None) -> Cameras:
     return Cameras(cams.K, cams.R, cams.t, cams.width, cams.height, None, list(cams.names), cams.near, cams.far)
 
 
+def frame0_dir(assets_root: Optional[os.PathLike] = None) -> Path:
+    """The ``real/markerless_mouse_1/frame0_mammal`` folder (a clear error when it is absent)."""
+    return Path(assets_root) / FRAME0 if assets_root else asset(FRAME0)
+
+
+def load_frame0_fit(assets_root: Optional[os.PathLike] = None) -> Dict[str, np.ndarray]:
+    """The MAMMAL fit ``mouse_frame0.obj``: vertices (14522,3) in DANNCE world mm, faces, uvs, uv_faces."""
+    return read_obj_mesh(frame0_dir(assets_root) / "mammal_fits_world_mm" / "mouse_frame0.obj", what="MAMMAL fit")
+
+
+def load_frame0_tiles(assets_root: Optional[os.PathLike] = None, num_views: int = 6) -> np.ndarray:
+    """(num_views, 569, 640, 3) uint8: the undistorted ``view{k}_orig.png`` tiles (label at the top left)."""
+    base = frame0_dir(assets_root) / "frame0_6views_640x569"
+    images = np.stack([read_png(base / f"view{k}_orig.png") for k in range(num_views)])
+    if images.shape[1:3] != (TILE_SIZE[1], TILE_SIZE[0]):
+        raise ValueError(f"{base}: tiles are {images.shape[2]}x{images.shape[1]}, expected {TILE_SIZE}")
+    return images
+
+
+def render_fit_masks(vertices: torch.Tensor, faces: torch.Tensor, cams: Cameras, renderer=None,
+                     threshold: float = 0.5) -> torch.Tensor:
+    """(N,H,W,1) 0/1 masks of a mesh seen by ``cams`` (the hard z-buffer pass of the mesh renderer:
+    enough for masks and ~10x faster than the soft silhouette)."""
+    from ..registry import build
+
+    renderer = renderer if renderer is not None else build("renderer", "mesh", soft_silhouette=False)
+    with torch.no_grad():
+        r = renderer(vertices, faces, cams)
+    return (r["alpha"] > threshold).float()
+
+
 def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = None, renderer=None,
                        mask_threshold: float = 0.5) -> Path:
     """Write markerless_mouse_1 frame 0 as a one-frame capture in ``out`` (resumable: a complete
     folder is left as it is). Returns the capture folder."""
-    from ..registry import build
-
-    base = Path(assets_root) / FRAME0 if assets_root else asset(FRAME0)
+    base = frame0_dir(assets_root)
     if Path(base).resolve().parents[2] in [Path(out).resolve(), *Path(out).resolve().parents]:
         raise ValueError(f"refusing to write the capture {out} inside the asset folder {base.parents[2]}")
     cams = frame0_cameras(assets_root)
-    mesh = read_obj_mesh(base / "mammal_fits_world_mm" / "mouse_frame0.obj")
+    mesh = load_frame0_fit(assets_root)
     meta = {
         "num_frames": 1, "fps": 100.0, "source": "real:markerless_mouse_1 (DANNCE), frame 0, undistorted 640x569 tiles",
         "frame_numbers": [0],
@@ -63,15 +92,9 @@ def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = No
                            masks=True, params=True, mesh=mesh_arrays)
     if writer.is_complete(0):
         return writer.layout.root
-    images = np.stack([read_png(base / "frame0_6views_640x569" / f"view{k}_orig.png") for k in range(len(cams))])
-    if images.shape[1:3] != (cams.height, cams.width):
-        raise ValueError(f"{base}: tiles are {images.shape[2]}x{images.shape[1]}, expected {TILE_SIZE}")
-    # masks only: the hard z-buffer pass is enough (and ~10x faster than the soft silhouette)
-    renderer = renderer if renderer is not None else build("renderer", "mesh", soft_silhouette=False)
-    verts = torch.from_numpy(mesh["vertices"])
-    with torch.no_grad():
-        r = renderer(verts, torch.from_numpy(mesh["faces"]), cams)
-    masks = (r["alpha"] > mask_threshold).float()
+    images = load_frame0_tiles(assets_root, len(cams))
+    masks = render_fit_masks(torch.from_numpy(mesh["vertices"]), torch.from_numpy(mesh["faces"]), cams, renderer,
+                             mask_threshold)
     writer.write_frame(0, images, masks, {"vertices": mesh["vertices"]})
     writer.write_summary()
     return writer.layout.root

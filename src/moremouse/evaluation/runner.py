@@ -37,6 +37,8 @@ class EvalConfig:
     hull_resolution: int = 96  # voxels per side of the visual-hull grid in [-1, 1]^3
     hull_step: float = 0.5  # ray-march step in voxels
     input_fraction: float = 0.75
+    # [H, W] of the preprocessed input, as in training (data.sample.input_size); None = rendered size
+    input_size: Optional[Any] = None
     seed: int = 0  # which view is the input (deterministic per scene)
     lpips_trunk: Optional[str] = None
     allow_random_lpips_trunk: bool = False
@@ -91,7 +93,8 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     qualitative grid to ``out_dir/qualitative.png``.
     """
     ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
-                          seed=cfg.seed, input_fraction=cfg.input_fraction)
+                          seed=cfg.seed, input_fraction=cfg.input_fraction,
+                          input_size=cfg.input_size)
     n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)
     if handle is None:

@@ -1,0 +1,17 @@
+# moremouse-eval-real: a checkpoint on the six real views of markerless_mouse_1 frame 0 (README "Real frame").
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+
+task_name: eval_real
+ckpt: null                  # a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt
+out: null                   # null = the Hydra run dir (never inside the assets)
+assets_dir: ${paths.assets_dir}   # folder holding real/ and mammal_mouse/; null = ../shared/assets lookup
+real:
+  input_fraction: null      # null = the checkpoint run's data.sample.input_fraction (RUN/config.yaml), else 0.75
+  input_size: null          # [H, W]; null = the run's data.sample.input_size, else the encoder's image_size²
+  mask_input: true          # composite the tile over the (white) background with the fit mask, as training inputs are renders on white
+  render_scale: 0.25        # renders and scored masks at this fraction of the 640x569 tiles (160x142)
+  canonical: body_axis      # world-frame models: body_axis (heading + pitch: un-rears the mouse, as the data drop the global pose) | heading (yaw only)
+  device: cpu
