@@ -22,6 +22,7 @@ eval:
   hull_resolution: 64
   hull_step: 0.5
   input_fraction: ${data.sample.input_fraction}
+  input_size: ${data.sample.input_size}   # [H, W] of the preprocessed input (the training inputs' size)
   seed: 0
   lpips_trunk: null
   allow_random_lpips_trunk: false
