@@ -57,7 +57,7 @@ class MoReMouseMethod(ReconstructionMethod):
         input_K = None if input_camera is None else input_camera.K[:1].to(self.device)
         input_t = None if input_camera is None else input_camera.t[:1].to(self.device)
         try:
-            tri = self.net.encode(input_rgb[None].to(self.device), input_K, input_t)
+            tri = self.net.encode(input_rgb[None].to(self.device), input_K, input_t, input_R)
             out = self.net.render_world(tri, cameras.to(self.device), input_R)
         finally:
             self.net.train(was_training)

@@ -105,7 +105,7 @@ def predict(net: nn.Module, inp: ControlInput, cameras: Cameras):
     """(triplanes (1,3,C,H,W), :class:`Prediction`) of ``net`` for one input and V target cameras
     (world frame); world-frame networks ignore the input camera."""
     cam = inp.camera
-    tri = net.encode(inp.rgb[None], cam.K, cam.t)
+    tri = net.encode(inp.rgb[None], cam.K, cam.t, cam.R)
     out = net.render_world(tri, cameras, cam.R)
     emb = out["embedding"][0].clamp(0, 1) if "embedding" in out else None
     return tri, Prediction(out["rgb"][0].clamp(0, 1), out["opacity"][0].clamp(0, 1), emb)

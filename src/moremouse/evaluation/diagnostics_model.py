@@ -145,7 +145,7 @@ def cross_attention_stats(net: nn.Module, inputs: Sequence[Mapping[str, ControlI
             runs = {}
             for name in ("real", "blank"):
                 cam = scene[name].camera
-                net.encode(scene[name].rgb[None], cam.K, cam.t)
+                net.encode(scene[name].rgb[None], cam.K, cam.t, cam.R)
                 runs[name] = rec.snapshot()
             (res_r, out_r), (res_b, out_b) = runs["real"], runs["blank"]
             for i, vals in acc.items():

@@ -56,9 +56,9 @@ class MoReMouseNet(nn.Module):
         frame: the reconstruction frame, one of :data:`FRAMES` (default ``world``, the frame of
             checkpoints written before the option existed).
         input_camera: input-camera conditioning, one of :data:`INPUT_CAMERA` (default ``none``).
-        lift: ``none`` (paper: learned triplane queries only) or ``project`` (non-paper, needs
-            ``frame: input_view``): the queries also get the patch features at their projection
-            into the input image, see :mod:`moremouse.models.lifting`.
+        lift: ``none`` (paper: learned triplane queries only), ``project`` or ``project_skip``
+            (non-paper): the queries (and with ``_skip`` the output planes) also get the patch
+            features back-projected through the input camera, see :mod:`moremouse.models.lifting`.
     """
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],
@@ -76,9 +76,6 @@ class MoReMouseNet(nn.Module):
             raise ValueError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
         if lift not in LIFTS:
             raise ValueError(f"model.lift must be one of {LIFTS}, got {lift!r}")
-        if lift != "none" and frame != "input_view":
-            raise ValueError(f"model.lift={lift} places triplane tokens in the input image, which needs "
-                             "model.frame=input_view (in the world frame the input viewpoint is unknown)")
         self.frame, self.input_camera, self.lift = frame, input_camera, lift
         self.encoder = build_from_cfg("encoder", encoder)
         dec = plain_dict(decoder)
@@ -89,10 +86,13 @@ class MoReMouseNet(nn.Module):
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
-        self.lifter = None
-        if lift == "project":
-            self.lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.channels, self.decoder.plane_size,
-                                         float(plain_dict(field).get("radius", 0.87)))
+        self.lifter = self.plane_lifter = None
+        radius = float(plain_dict(field).get("radius", 0.87))
+        if lift in ("project", "project_skip"):
+            self.lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.channels, self.decoder.plane_size, radius)
+        if lift == "project_skip":
+            self.plane_lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.out_channels,
+                                               self.decoder.resolution, radius)
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
         self.patch_size, self.patch_stride = patch_size, int(patch_stride)
 
@@ -114,25 +114,35 @@ class MoReMouseNet(nn.Module):
     def embedding_channels(self) -> int:
         return int(getattr(self.field, "embedding_channels", 0))
 
-    def encode(self, images: Tensor, input_K: Optional[Tensor] = None, input_t: Optional[Tensor] = None) -> Tensor:
+    def encode(self, images: Tensor, input_K: Optional[Tensor] = None, input_t: Optional[Tensor] = None,
+               input_R: Optional[Tensor] = None) -> Tensor:
         """images (B, H, W, 3) channel-last (or (B, 3, H, W)) in [0, 1], any size (the encoder
         resizes) -> triplanes (B, 3, C_out, H_t, W_t). ``input_K`` (B,3,3): intrinsics of the
-        images as given (after preprocessing), needed with ``input_camera: intrinsics`` and
-        ``lift: project``; ``input_t`` (B,3): the input camera's translation (``lift: project``)."""
+        images as given (after preprocessing), needed with ``input_camera: intrinsics`` and a lift;
+        ``input_t`` (B,3), ``input_R`` (B,3,3): the input camera's world pose (a lift; the
+        ``input_view`` frame needs only ``input_t``)."""
         tokens = self.encoder(images)
         h, w = images.shape[1:3] if images.shape[-1] == 3 else images.shape[2:4]
-        bias = None
+        bias = skip = None
         if self.lifter is not None:
-            if input_K is None or input_t is None:
-                raise ValueError("this model lifts image features through the input camera (model.lift=project): "
-                                 "pass the preprocessed input intrinsics (input_K_pre) and translation (input_t)")
-            bias = self.lifter(tokens, self.encoder.grid_size, input_K, input_t, (h, w))
+            if input_K is None or input_t is None or (self.frame == "world" and input_R is None):
+                raise ValueError(f"this model lifts image features through the input camera (model.lift={self.lift}): "
+                                 "pass the preprocessed input intrinsics (input_K_pre) and the input pose "
+                                 "(input_t; input_R in the world frame)")
+            R = input_R if self.frame == "world" else torch.eye(3, device=tokens.device).expand(tokens.shape[0], 3, 3)
+            cam = (input_K, R, input_t)
+            bias = self.lifter(tokens, self.encoder.grid_size, *cam, (h, w))
+            if self.plane_lifter is not None:
+                r = self.decoder.resolution
+                skip = self.plane_lifter(tokens, self.encoder.grid_size, *cam, (h, w))
+                skip = skip.view(-1, 3, r, r, self.decoder.out_channels).permute(0, 1, 4, 2, 3)
         if self.camera_token is not None:
             if input_K is None:
                 raise ValueError("this model is conditioned on the input camera (model.input_camera=intrinsics): "
                                  "pass the intrinsics of the preprocessed input image (input_K_pre)")
             tokens = torch.cat([tokens, self.camera_token(input_K.expand(tokens.shape[0], 3, 3), h, w)], 1)
-        return self.decoder(tokens) if bias is None else self.decoder(tokens, bias)
+        triplanes = self.decoder(tokens) if bias is None else self.decoder(tokens, bias)
+        return triplanes if skip is None else triplanes + skip
 
     def render(self, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
                **kwargs: Any) -> Dict[str, Tensor]:
@@ -168,9 +178,9 @@ class MoReMouseNet(nn.Module):
 
     def forward(self, images: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
                 input_K: Optional[Tensor] = None, input_t: Optional[Tensor] = None,
-                **kwargs: Any) -> Dict[str, Tensor]:
+                input_R: Optional[Tensor] = None, **kwargs: Any) -> Dict[str, Tensor]:
         """encode + render (cameras in the model frame); the dict also holds ``triplanes``."""
-        triplanes = self.encode(images, input_K, input_t)
+        triplanes = self.encode(images, input_K, input_t, input_R)
         out = self.render(triplanes, cameras, pixels, **kwargs)
         out["triplanes"] = triplanes
         return out
@@ -178,7 +188,7 @@ class MoReMouseNet(nn.Module):
     def num_parameters(self, trainable_only: bool = False) -> Dict[str, int]:
         """Parameter counts per component and in total."""
         counts = {}
-        for name in ("encoder", "decoder", "field", "renderer", "camera_token", "lifter"):
+        for name in ("encoder", "decoder", "field", "renderer", "camera_token", "lifter", "plane_lifter"):
             if getattr(self, name) is None:
                 continue
             ps = getattr(self, name).parameters()

@@ -73,7 +73,7 @@ class MoReMouseSystem(L.LightningModule):
         (``rays_per_view`` pixels as an n×1 image, or one ``patch_size``² patch); otherwise whole
         views at ``render_resolution``².
         """
-        tri = self.net.encode(batch["input_rgb"], batch["input_K_pre"], batch["input_t"])
+        tri = self.net.encode(batch["input_rgb"], batch["input_K_pre"], batch["input_t"], batch["input_R"])
         if random_rays:
             b, v, h, w, _ = batch["target_rgb"].shape
             common = dict(device=tri.device, mask=batch["target_mask"], fg_fraction=self.fg_ray_fraction)

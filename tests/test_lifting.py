@@ -1,0 +1,100 @@
+"""Projective lift of patch features onto the triplane (model.lift; not in the paper)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+import moremouse.configs
+from moremouse.cameras import Cameras, look_at
+from moremouse.cameras.rigs import intrinsics_from_fov
+from moremouse.models import MoReMouseNet, sample_triplanes
+from moremouse.models.lifting import ProjectiveLift, plane_points, plane_token_centres, project_points
+
+TINY = Path(moremouse.configs.__file__).parent / "model" / "tiny.yaml"
+
+
+def tiny_cfg(**over):
+    cfg = OmegaConf.to_container(OmegaConf.load(TINY))
+    cfg.update(over)
+    return cfg
+
+
+def random_camera(seed: int = 0) -> Cameras:
+    g = torch.Generator().manual_seed(seed)
+    eye = torch.randn(1, 3, generator=g)
+    R, t = look_at(2.22 * eye / eye.norm())
+    return Cameras(intrinsics_from_fov(29.86, 64, 64, 1), R, t, 64, 64)
+
+
+def test_project_points_matches_cameras_project():
+    cam = random_camera(1)
+    pts = torch.rand(1, 50, 3) - 0.5
+    uv = project_points(pts, cam.K, cam.R, cam.t)
+    ref, _ = cam.project(pts[0])
+    assert torch.allclose(uv, ref, atol=1e-4)
+
+
+def test_plane_points_follow_the_triplane_layout():
+    """A triplane whose cells hold their own (a, b) coordinates samples back those coordinates at
+    every depth of its cells' lines (the lift and the field agree on plane axes and cell order)."""
+    p, r, d = 8, 0.87, 4
+    s = plane_token_centres(p, r)
+    rows, cols = torch.meshgrid(s, s, indexing="ij")
+    tri = torch.stack([torch.stack([cols, rows], 0)] * 3, 0)[None]  # (1, 3, 2, P, P): (col coord, row coord)
+    pts = plane_points(p, r, d)  # (3, P², D, 3)
+    axes = ((0, 1), (0, 2), (1, 2))
+    for k, (a, b) in enumerate(axes):
+        q = pts[k].reshape(1, -1, 3)
+        got = sample_triplanes(tri, q, r).view(-1, 3, 2)[:, k]
+        assert torch.allclose(got, q[0][:, [a, b]], atol=1e-5)
+        normal = 3 - a - b
+        assert torch.allclose(pts[k][:, :, normal], plane_token_centres(d, r).expand(p * p, d))
+
+
+def test_lift_reads_the_patches_its_cells_project_to():
+    """In the input-view frame (R = I) the centre xy cell lands on the centre patches, and a cell
+    whose line misses the hot patch does not see it."""
+    lift = ProjectiveLift(context_dim=16, channels=16, plane_size=8, radius=0.87, depth_samples=4)
+    lift.norm = nn.Identity()
+    for proj in lift.proj:
+        nn.init.eye_(proj.weight)
+        nn.init.zeros_(proj.bias)
+    h = w = 4
+    tokens = torch.zeros(1, 1 + h * w, 16)
+    hot = 1 + 1 * w + 1  # patch (row 1, col 1): upper left of the centre
+    tokens[0, hot, 0] = 1.0
+    f = 64 / (2 * torch.tan(torch.deg2rad(torch.tensor(29.86 / 2))))
+    K = torch.tensor([[[f, 0, 32.0], [0, f, 32.0], [0, 0, 1]]])
+    out = lift(tokens, (h, w), K, torch.eye(3)[None], torch.tensor([[0, 0, 2.22]]), (64, 64))
+    xy = out[0, :64, 0].detach().view(8, 8)  # plane 0 rows = y, cols = x
+    assert xy[3, 3] > xy[4, 4] and xy[3, 3] > 0.2
+    assert xy[7, 7] == pytest.approx(0.0, abs=1e-6)
+    assert out.shape == (1, 3 * 64, 16)
+
+
+@pytest.mark.parametrize("frame,lift", [("input_view", "project"), ("world", "project_skip")])
+def test_lifted_model_uses_its_input_and_trains_the_lifter(frame, lift):
+    torch.manual_seed(0)
+    net = MoReMouseNet.from_config(tiny_cfg(frame=frame, lift=lift))
+    cam = random_camera(2)
+    K, R, t = cam.K, cam.R, cam.t
+    img = torch.rand(1, 64, 64, 3)
+    a = net.encode(img, K, t, R)
+    b = net.encode(torch.ones_like(img), K, t, R)
+    assert (a - b).norm() / a.norm() > 0.05
+    a.square().mean().backward()
+    assert net.lifter.proj[0].weight.grad.abs().sum() > 0
+    if lift == "project_skip":
+        assert net.plane_lifter.proj[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="lift"):
+        net.encode(img)
+
+
+def test_unknown_lift_is_refused():
+    with pytest.raises(ValueError, match="model.lift"):
+        MoReMouseNet.from_config(tiny_cfg(lift="nearest"))
