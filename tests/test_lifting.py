@@ -13,7 +13,7 @@ import moremouse.configs
 from moremouse.cameras import Cameras, look_at
 from moremouse.cameras.rigs import intrinsics_from_fov
 from moremouse.models import MoReMouseNet, sample_triplanes
-from moremouse.models.lifting import ProjectiveLift, plane_points, plane_token_centres, project_points
+from moremouse.models.lifting import ProjectiveLift, plane_points, plane_token_centres, project_points, tokens_to_grid
 
 TINY = Path(moremouse.configs.__file__).parent / "model" / "tiny.yaml"
 
@@ -70,14 +70,14 @@ def test_lift_reads_the_patches_its_cells_project_to():
     tokens[0, hot, 0] = 1.0
     f = 64 / (2 * torch.tan(torch.deg2rad(torch.tensor(29.86 / 2))))
     K = torch.tensor([[[f, 0, 32.0], [0, f, 32.0], [0, 0, 1]]])
-    out = lift(tokens, (h, w), K, torch.eye(3)[None], torch.tensor([[0, 0, 2.22]]), (64, 64))
+    out = lift(tokens_to_grid(tokens, (h, w)), K, torch.eye(3)[None], torch.tensor([[0, 0, 2.22]]), (64, 64))
     xy = out[0, :64, 0].detach().view(8, 8)  # plane 0 rows = y, cols = x
     assert xy[3, 3] > xy[4, 4] and xy[3, 3] > 0.2
     assert xy[7, 7] == pytest.approx(0.0, abs=1e-6)
     assert out.shape == (1, 3 * 64, 16)
 
 
-@pytest.mark.parametrize("frame,lift", [("input_view", "project"), ("world", "project_skip")])
+@pytest.mark.parametrize("frame,lift", [("input_view", "project"), ("world", "project_skip"), ("input_view", "project_pixels")])
 def test_lifted_model_uses_its_input_and_trains_the_lifter(frame, lift):
     torch.manual_seed(0)
     net = MoReMouseNet.from_config(tiny_cfg(frame=frame, lift=lift))
@@ -89,7 +89,7 @@ def test_lifted_model_uses_its_input_and_trains_the_lifter(frame, lift):
     assert (a - b).norm() / a.norm() > 0.05
     a.square().mean().backward()
     assert net.lifter.proj[0].weight.grad.abs().sum() > 0
-    if lift == "project_skip":
+    if lift != "project":
         assert net.plane_lifter.proj[0].weight.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="lift"):
         net.encode(img)
@@ -98,3 +98,32 @@ def test_lifted_model_uses_its_input_and_trains_the_lifter(frame, lift):
 def test_unknown_lift_is_refused():
     with pytest.raises(ValueError, match="model.lift"):
         MoReMouseNet.from_config(tiny_cfg(lift="nearest"))
+
+
+def test_pixel_aligned_model_conditions_every_field_query():
+    torch.manual_seed(0)
+    net = MoReMouseNet.from_config(tiny_cfg(frame="world", lift="pixel_aligned"))
+    cam = random_camera(3)
+    img = torch.rand(1, 64, 64, 3)
+    tri = net.encode(img, cam.K, cam.t, cam.R)
+    out = net.render_world(tri, cam.resized(16, 16), cam.R)
+    assert out["rgb"].shape == (1, 1, 16, 16, 3)
+    out["rgb"].mean().backward()
+    assert net.pixel_features.net[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="pixel-aligned"):
+        net.render_world(tri.detach(), cam, cam.R)  # a copy has lost the image conditioning
+    with pytest.raises(ValueError, match="point_features"):
+        net.field(tri, torch.zeros(1, 4, 3))
+
+
+def test_lookup_points_reads_the_projected_pixel():
+    from moremouse.models.lifting import lookup_points
+
+    cam = random_camera(4)
+    feat = torch.arange(64.0).view(1, 1, 8, 8)  # value = row * 8 + col of an 8x8 grid over the 64² image
+    pts = torch.rand(1, 20, 3) * 0.4 - 0.2
+    uv, _ = cam.project(pts[0])
+    got = lookup_points(feat, pts, cam.K, cam.R, cam.t, (64, 64))[0, :, 0]
+    # nearest cell centres bracket the bilinear value
+    col, row = (uv[0, :, 0] / 8 - 0.5).clamp(0, 7), (uv[0, :, 1] / 8 - 0.5).clamp(0, 7)
+    assert torch.allclose(got, row * 8 + col, atol=1e-3)

@@ -65,6 +65,8 @@ class MultiHeadMLPField(nn.Module):
         aggregate: ``concat`` | ``sum``.
         width: neurons [64]; trunk_layers: shared hidden layers [10]; head_layers: hidden layers per head [1].
         embedding_channels: E extra feature channels [3]; 0 = no embedding (RGB only).
+        point_channels: per-point input features besides the triplane samples [0; non-paper:
+            pixel-aligned image features, see :class:`moremouse.models.lifting.PixelAlignedField`].
         heads: which heads exist: ``density`` (1, raw: the renderer adds the bias and activation),
             ``features`` (3 + E, sigmoid), ``deformation`` (3, ``deformation_scale``·tanh, for DMTet),
             ``sdf`` (1, raw).
@@ -76,7 +78,7 @@ class MultiHeadMLPField(nn.Module):
     def __init__(self, in_channels: int, radius: float = 0.87, aggregate: str = "concat", width: int = 64,
                  trunk_layers: int = 10, head_layers: int = 1, embedding_channels: int = 3,
                  heads: Sequence[str] = ("density", "features", "deformation"), deformation_scale: float = 1.0 / 64,
-                 activation: str = "silu"):
+                 activation: str = "silu", point_channels: int = 0):
         super().__init__()
         unknown = set(heads) - set(HEADS)
         if unknown or "density" not in heads and "sdf" not in heads:
@@ -89,14 +91,24 @@ class MultiHeadMLPField(nn.Module):
         act = acts[activation]
         self.radius, self.aggregate, self.embedding_channels = float(radius), aggregate, int(embedding_channels)
         self.deformation_scale = float(deformation_scale)
-        n_in = in_channels * (3 if aggregate == "concat" else 1)
+        self.point_channels = int(point_channels)
+        n_in = in_channels * (3 if aggregate == "concat" else 1) + self.point_channels
         self.trunk = _mlp(n_in, width, trunk_layers, None, act)
         d = width if trunk_layers > 0 else n_in
         outs = {"density": 1, "features": 3 + self.embedding_channels, "deformation": 3, "sdf": 1}
         self.heads = nn.ModuleDict({h: _mlp(d, width, head_layers, outs[h], act) for h in heads})
 
-    def forward(self, triplanes: Tensor, points: Tensor, heads: Optional[Sequence[str]] = None) -> Dict[str, Tensor]:
-        feats = self.trunk(sample_triplanes(triplanes, points, self.radius, self.aggregate))
+    def forward(self, triplanes: Tensor, points: Tensor, heads: Optional[Sequence[str]] = None,
+                point_features: Optional[Tensor] = None) -> Dict[str, Tensor]:
+        """``point_features`` (B, N, point_channels): extra per-point inputs (pixel-aligned image
+        features), required when the field was built with ``point_channels > 0``."""
+        x = sample_triplanes(triplanes, points, self.radius, self.aggregate)
+        if self.point_channels:
+            if point_features is None or point_features.shape[-1] != self.point_channels:
+                raise ValueError(f"this field takes {self.point_channels} per-point feature channels "
+                                 f"(point_features), got {None if point_features is None else tuple(point_features.shape)}")
+            x = torch.cat([x, point_features.to(x)], -1)
+        feats = self.trunk(x)
         out = {}
         for name in heads or list(self.heads):
             if name not in self.heads:

@@ -10,7 +10,7 @@ from torch import Tensor, nn
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
 from ..cameras import Cameras
-from .lifting import LIFTS, ProjectiveLift
+from .lifting import LIFTS, PixelAlignedField, PixelFeatures, ProjectiveLift, tokens_to_grid
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
@@ -24,6 +24,11 @@ FRAMES = ("world", "input_view")
 #: intrinsics of the preprocessed input image (LRM conditions on its input camera), so the network
 #: knows the zoom that the scale normalisation applied.
 INPUT_CAMERA = ("none", "intrinsics")
+#: width of the shallow pixel feature map of the pixel lifts
+PIXEL_CHANNELS = 16
+#: attribute of the triplanes returned by ``encode`` that carries a pixel-aligned model's image
+#: conditioning (features, camera) to ``render``
+CONDITION_ATTR = "_moremouse_pixel_condition"
 
 
 class IntrinsicsToken(nn.Module):
@@ -83,16 +88,20 @@ class MoReMouseNet(nn.Module):
         self.decoder = build_from_cfg("triplane_decoder", dec)
         fld = plain_dict(field)
         fld.setdefault("in_channels", self.decoder.out_channels)
+        if lift == "pixel_aligned":
+            fld["point_channels"] = PIXEL_CHANNELS
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
-        self.lifter = self.plane_lifter = None
+        self.lifter = self.plane_lifter = self.pixel_features = None
         radius = float(plain_dict(field).get("radius", 0.87))
-        if lift in ("project", "project_skip"):
+        if lift != "none":
             self.lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.channels, self.decoder.plane_size, radius)
-        if lift == "project_skip":
-            self.plane_lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.out_channels,
-                                               self.decoder.resolution, radius)
+        if lift in ("project_pixels", "pixel_aligned"):
+            self.pixel_features = PixelFeatures(PIXEL_CHANNELS)
+        if lift in ("project_skip", "project_pixels"):
+            width = self.encoder.out_dim if self.pixel_features is None else self.pixel_features.channels
+            self.plane_lifter = ProjectiveLift(width, self.decoder.out_channels, self.decoder.resolution, radius)
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
         self.patch_size, self.patch_stride = patch_size, int(patch_stride)
 
@@ -123,32 +132,53 @@ class MoReMouseNet(nn.Module):
         ``input_view`` frame needs only ``input_t``)."""
         tokens = self.encoder(images)
         h, w = images.shape[1:3] if images.shape[-1] == 3 else images.shape[2:4]
-        bias = skip = None
+        bias = skip = condition = None
         if self.lifter is not None:
-            if input_K is None or input_t is None or (self.frame == "world" and input_R is None):
-                raise ValueError(f"this model lifts image features through the input camera (model.lift={self.lift}): "
-                                 "pass the preprocessed input intrinsics (input_K_pre) and the input pose "
-                                 "(input_t; input_R in the world frame)")
-            R = input_R if self.frame == "world" else torch.eye(3, device=tokens.device).expand(tokens.shape[0], 3, 3)
-            cam = (input_K, R, input_t)
-            bias = self.lifter(tokens, self.encoder.grid_size, *cam, (h, w))
-            if self.plane_lifter is not None:
-                r = self.decoder.resolution
-                skip = self.plane_lifter(tokens, self.encoder.grid_size, *cam, (h, w))
-                skip = skip.view(-1, 3, r, r, self.decoder.out_channels).permute(0, 1, 4, 2, 3)
+            bias, skip, condition = self._lift(images, tokens, input_K, input_t, input_R, (h, w))
         if self.camera_token is not None:
             if input_K is None:
                 raise ValueError("this model is conditioned on the input camera (model.input_camera=intrinsics): "
                                  "pass the intrinsics of the preprocessed input image (input_K_pre)")
             tokens = torch.cat([tokens, self.camera_token(input_K.expand(tokens.shape[0], 3, 3), h, w)], 1)
         triplanes = self.decoder(tokens) if bias is None else self.decoder(tokens, bias)
-        return triplanes if skip is None else triplanes + skip
+        triplanes = triplanes if skip is None else triplanes + skip
+        if condition is not None:
+            setattr(triplanes, CONDITION_ATTR, condition)
+        return triplanes
+
+    def _lift(self, images: Tensor, tokens: Tensor, input_K: Optional[Tensor], input_t: Optional[Tensor],
+              input_R: Optional[Tensor], image_hw: tuple):
+        """(query bias, output-plane skip or None, pixel condition or None) of the lifts."""
+        if input_K is None or input_t is None or (self.frame == "world" and input_R is None):
+            raise ValueError(f"this model lifts image features through the input camera (model.lift={self.lift}): "
+                             "pass the preprocessed input intrinsics (input_K_pre) and the input pose "
+                             "(input_t; input_R in the world frame)")
+        b = tokens.shape[0]
+        R = input_R if self.frame == "world" else torch.eye(3, device=tokens.device).expand(b, 3, 3)
+        cam = (input_K, R, input_t)
+        patches = tokens_to_grid(tokens, self.encoder.grid_size)
+        pixels = None if self.pixel_features is None else self.pixel_features(images)
+        bias, skip, condition = self.lifter(patches, *cam, image_hw), None, None
+        if self.plane_lifter is not None:
+            r = self.decoder.resolution
+            skip = self.plane_lifter(patches if pixels is None else pixels, *cam, image_hw)
+            skip = skip.view(b, 3, r, r, self.decoder.out_channels).permute(0, 1, 4, 2, 3)
+        if self.lift == "pixel_aligned":
+            condition = (pixels, *cam, image_hw)
+        return bias, skip, condition
 
     def render(self, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
                **kwargs: Any) -> Dict[str, Tensor]:
         """Render triplanes from ``cameras`` (one ``Cameras`` of V views or B of them); see
         :meth:`moremouse.models.nerf_renderer.NeRFRenderer.forward` for ``pixels`` and the outputs."""
-        return self.renderer(self.field, triplanes, cameras, pixels, **kwargs)
+        field = self.field
+        if self.lift == "pixel_aligned":
+            condition = getattr(triplanes, CONDITION_ATTR, None)
+            if condition is None:
+                raise ValueError("this model is pixel-aligned (model.lift=pixel_aligned): render the triplanes exactly "
+                                 "as encode() returned them (they carry the input image's features)")
+            field = PixelAlignedField(self.field, *condition)
+        return self.renderer(field, triplanes, cameras, pixels, **kwargs)
 
     def render_world(self, triplanes: Tensor, cameras: Union[Cameras, Sequence[Cameras]],
                      input_R: Optional[Tensor] = None, pixels: Optional[Tensor] = None,
@@ -188,7 +218,8 @@ class MoReMouseNet(nn.Module):
     def num_parameters(self, trainable_only: bool = False) -> Dict[str, int]:
         """Parameter counts per component and in total."""
         counts = {}
-        for name in ("encoder", "decoder", "field", "renderer", "camera_token", "lifter", "plane_lifter"):
+        for name in ("encoder", "decoder", "field", "renderer", "camera_token", "lifter", "plane_lifter",
+                     "pixel_features"):
             if getattr(self, name) is None:
                 continue
             ps = getattr(self, name).parameters()
