@@ -40,11 +40,17 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
+def input_camera(size: int, device: str) -> dict:
+    """The input camera's K / t / R keywords (a lifted model, e.g. the tiny config, needs them)."""
+    inp = sphere_rig(1, resolution=size).to(device)
+    return {"input_K": inp.K, "input_t": inp.t, "input_R": inp.R}
+
+
 def train_step(net, opt, images, cams, pixels, device) -> float:
     net.train()
     sync(device)
     t = time.perf_counter()
-    out = net(images, cams, pixels=pixels)
+    out = net(images, cams, pixels=pixels, **input_camera(images.shape[1], device))
     loss = sum(torch.nn.functional.mse_loss(out[k], torch.rand_like(out[k])) for k in ("rgb", "opacity"))
     if "embedding" in out:
         loss = loss + torch.nn.functional.mse_loss(out["embedding"], torch.rand_like(out["embedding"]))
@@ -85,8 +91,11 @@ def bench_tiny(device: str, views: int) -> dict:
     peak = rss_mb()
     net.eval()
     eval_cams = orthogonal_eval_rig(resolution=128).to(device)
-    infer = [timed(lambda: net.render(net.encode(img), eval_cams), device) for _ in range(2)]
-    tri = net.encode(img).detach()
+    cam = input_camera(s, device)
+    encode = lambda: net.encode(img, cam["input_K"], cam["input_t"], cam["input_R"])  # noqa: E731
+    infer = [timed(lambda: net.render(encode(), eval_cams), device) for _ in range(2)]
+    with torch.no_grad():
+        tri = encode()  # (a pixel-aligned model's triplanes carry the image features: no copies)
     return {
         "parameters": net.num_parameters(),
         "train_step_s": min(steps),

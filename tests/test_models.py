@@ -239,8 +239,12 @@ def test_tiny_config_train_step_and_no_embedding():
     net = MoReMouseNet.from_config(cfg)
     counts = net.num_parameters()
     assert counts["total"] == sum(p.numel() for p in net.parameters()) and counts["renderer"] == 0
+    assert cfg.lift == "pixel_aligned"  # the CPU deviation: the network is given its input camera
     cams = sphere_rig(2, resolution=16)
-    out = net(torch.rand(1, 80, 80, 3), [cams])
+    inp = sphere_rig(1, resolution=80)
+    with pytest.raises(ValueError, match="input camera"):
+        net(torch.rand(1, 80, 80, 3), [cams])
+    out = net(torch.rand(1, 80, 80, 3), [cams], input_K=inp.K, input_t=inp.t, input_R=inp.R)
     assert out["triplanes"].shape == (1, 3, 16, 64, 64)
     assert out["rgb"].shape == (1, 2, 16, 16, 3) and out["embedding"].shape == (1, 2, 16, 16, 3)
     (out["rgb"].mean() + out["embedding"].mean() + out["opacity"].mean()).backward()
@@ -249,7 +253,9 @@ def test_tiny_config_train_step_and_no_embedding():
     cfg.field.embedding_channels = 0
     net0 = MoReMouseNet.from_config(cfg).eval()
     with torch.no_grad():
-        out0 = net0(torch.rand(1, 64, 64, 3), cams, pixels=torch.rand(2, 5, 2) * 16)
+        inp = sphere_rig(1, resolution=64)
+        out0 = net0(torch.rand(1, 64, 64, 3), cams, pixels=torch.rand(2, 5, 2) * 16, input_K=inp.K, input_t=inp.t,
+                    input_R=inp.R)
     assert "embedding" not in out0 and out0["rgb"].shape == (1, 2, 5, 3)
     with pytest.raises(ValueError, match="unknown keys"):
         MoReMouseNet.from_config({**OmegaConf.to_container(cfg), "bogus": 1})
@@ -258,7 +264,7 @@ def test_tiny_config_train_step_and_no_embedding():
 def test_input_view_frame_renders_relative_to_the_input_camera():
     from scipy.spatial.transform import Rotation
 
-    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml"))
+    cfg = {**OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml")), "lift": "none"}
     assert cfg["frame"] == "world"  # the paper's frame is the default
     net = MoReMouseNet.from_config({**cfg, "frame": "input_view"}).eval()
     cams = sphere_rig(6, resolution=12)
@@ -293,7 +299,7 @@ def test_input_view_frame_renders_relative_to_the_input_camera():
 
 
 def test_input_camera_token_conditions_on_the_preprocessing_zoom():
-    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml"))
+    cfg = {**OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml")), "lift": "none"}
     net = MoReMouseNet.from_config({**cfg, "input_camera": "intrinsics"}).eval()
     assert net.num_parameters()["camera_token"] > 0
     img = torch.rand(1, 64, 64, 3)

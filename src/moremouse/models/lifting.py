@@ -141,7 +141,8 @@ def lookup_points(feat: Tensor, points: Tensor, K: Tensor, R: Tensor, t: Tensor,
 
 class PixelAlignedField(nn.Module):
     """A field bound to one batch of input images: every queried point also gets the pixel features
-    at its projection into its input image (PixelNeRF-style conditioning; not in the paper).
+    at its projection into its input image and its own position (PixelNeRF-style conditioning; not
+    in the paper). The wrapped field needs ``point_channels`` = feature channels + 3.
 
     Built per render by :class:`moremouse.models.reconstructor.MoReMouseNet`; behaves like the
     wrapped field (``forward(triplanes, points, heads)``)."""
@@ -158,6 +159,10 @@ class PixelAlignedField(nn.Module):
 
     def forward(self, triplanes: Tensor, points: Tensor, heads=None):
         pf = lookup_points(self.feat, points, *self.cam, self.image_hw)
+        # the point's own position (in cube units) beside its pixel features: the pixel features
+        # alone are the same along a ray, so where on the body a point lies (the geodesic
+        # embedding) must come from the triplanes or the position
+        pf = torch.cat([pf, points.to(pf) / float(self.field.radius)], -1)
         return self.field(triplanes, points, heads=heads, point_features=pf)
 
 

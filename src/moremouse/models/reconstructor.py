@@ -89,7 +89,7 @@ class MoReMouseNet(nn.Module):
         fld = plain_dict(field)
         fld.setdefault("in_channels", self.decoder.out_channels)
         if lift == "pixel_aligned":
-            fld["point_channels"] = PIXEL_CHANNELS
+            fld["point_channels"] = PIXEL_CHANNELS + 3  # pixel features + position
         self.field = build_from_cfg("field", fld)
         self.renderer = build_from_cfg("volume_renderer", renderer)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None

@@ -42,14 +42,16 @@ render_resolution: 64
 rays_per_view: null
 patch_size: 32
 patch_stride: 2
-# reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
-# the input viewpoint from the image); input_view = the scene rotated so the input camera has
-# rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)
+# reconstruction frame: world = the dense-view scene frame, as in the paper; input_view = the
+# scene rotated so the input camera has rotation I (LRM style)
 frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)
 input_camera: none
-# query lift (not in the paper): none = learned triplane queries only (paper); project = each
-# query also gets the image patch features at its projection into the input image (needs
-# frame: input_view; see moremouse.models.lifting)
-lift: none
+# image lift (not in the paper; moremouse.models.lifting): none = learned triplane queries only
+# (paper); project = queries also get the patch features back-projected through the input camera;
+# project_skip / project_pixels = also added to the output planes (from patches / a pixel conv map);
+# pixel_aligned = project + every field query gets the pixel features at its projection and its
+# position. CPU deviation: pixel_aligned (with frame world the network is given the input camera's
+# pose in the scene frame, which the paper's network infers from the image). Measurements: README
+lift: pixel_aligned
