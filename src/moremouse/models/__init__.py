@@ -4,6 +4,7 @@ Pipeline (each stage a registry component, chosen by key in ``configs/model/*.ya
 
     images (B,H,W,3) in [0,1]
       -> encoder            kind "encoder":          "dinov2" | "vit_tiny"   -> tokens (B, L, C_img)
+      (-> lift, optional: patch / pixel features back-projected through the input camera, lifting.py)
       -> triplane decoder   kind "triplane_decoder": "transformer"           -> triplanes (B, 3, C, H_t, W_t)
       -> field              kind "field":            "multihead_mlp"         points (B,N,3) -> density / features / deformation
       -> renderer           kind "volume_renderer":  "nerf"                  -> images dict
@@ -13,6 +14,8 @@ Typical use::
     from moremouse.models import MoReMouseNet
     net = MoReMouseNet.from_config(cfg.model)              # model/tiny.yaml or model/paper.yaml
     out = net(images, cameras)                             # cameras: Cameras of V views (or B of them)
+    # a lifted model (model.lift != none, e.g. model/tiny.yaml) also needs its input camera:
+    out = net(images, cameras, input_K=K_pre, input_t=t_in, input_R=R_in)
     out["rgb"]        # (B, V, H, W, 3) over the renderer's background
     out["embedding"]  # (B, V, H, W, E), absent when field.embedding_channels = 0
     out["opacity"]    # (B, V, H, W, 1)

@@ -1,4 +1,5 @@
-# CPU-sized MoReMouse: same pipeline as paper.yaml with small widths (random init throughout).
+# CPU-sized MoReMouse: the paper pipeline with small widths (random init throughout) plus one
+# CPU deviation, the pixel-aligned image lift (`lift` below).
 encoder:
   name: vit_tiny
   image_size: 64
