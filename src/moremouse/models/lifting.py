@@ -24,7 +24,7 @@ from torch import Tensor, nn
 #: ``none``; ``project``: lifted patch features added to the decoder's query tokens;
 #: ``project_skip``: also added (through their own projection) to the output triplanes, past the
 #: transformer; ``project_pixels``: as ``project_skip`` with the output planes' features lifted
-#: from a shallow convolutional map of the input pixels instead of the patch tokens
+#: from a shallow convolutional map of the input pixels instead of the patch tokens;
 #: ``pixel_aligned``: as ``project``, and every field query also gets the pixel features at its
 #: projection into the input image (PixelNeRF-style)
 LIFTS = ("none", "project", "project_skip", "project_pixels", "pixel_aligned")
@@ -37,18 +37,12 @@ def plane_token_centres(plane_size: int, radius: float, device=None) -> Tensor:
 
 
 def project_points(points: Tensor, K: Tensor, R: Tensor, t: Tensor) -> Tensor:
-    """Pixels of model-frame points.
+    """Pixels of model-frame points: (B, N, 3) seen by B cameras (K, R, t) of shapes (B,3,3),
+    (B,3,3), (B,3) (X_cam = R X + t) -> (B, N, 2) continuous pixel coordinates
+    (:meth:`moremouse.cameras.Cameras.project`, no distortion)."""
+    from ..cameras import Cameras
 
-    Args:
-        points: (B, N, 3); K: (B, 3, 3) pixel intrinsics; R: (B, 3, 3), t: (B, 3) the camera's
-            pose in the model frame (X_cam = R X + t).
-    Returns:
-        (B, N, 2) continuous pixel coordinates (u, v) (pixel i spans [i, i+1]).
-    """
-    X = torch.einsum("bij,bnj->bni", R, points) + t[:, None, :]
-    z = X[..., 2:3].clamp_min(1e-4)
-    uv1 = torch.einsum("bij,bnj->bni", K, torch.cat([X[..., :2] / z, torch.ones_like(z)], -1))
-    return uv1[..., :2]
+    return Cameras(K, R, t, 1, 1).project(points, distort=False)[0]
 
 
 def plane_points(plane_size: int, radius: float, depth_samples: int, device=None) -> Tensor:
@@ -110,21 +104,16 @@ class ProjectiveLift(nn.Module):
         self.proj = nn.ModuleList(nn.Linear(context_dim, channels) for _ in range(3))
 
     def forward(self, feat: Tensor, K: Tensor, R: Tensor, t: Tensor, image_hw: tuple) -> Tensor:
-        b, h, w = feat.shape[0], feat.shape[-2], feat.shape[-1]
+        b = feat.shape[0]
         x = self.norm(feat.permute(0, 2, 3, 1))  # (B, h, w, C)
-        K, R, t = K.to(x).expand(b, 3, 3), R.to(x).expand(b, 3, 3), t.to(x).expand(b, 3)
         p, d = self.plane_size, self.depth_samples
-        pts = plane_points(p, self.radius, d, x.device)  # (3, P², D, 3)
-        H, W = image_hw
+        pts = plane_points(p, self.radius, d, x.device).expand(b, -1, -1, -1, -1)  # (B, 3, P², D, 3)
         out = []
         for k, proj in enumerate(self.proj):
             # the linear map commutes with the bilinear lookup and the mean (weights sum to 1):
             # project first, then look up the narrower features
-            fk = proj(x).permute(0, 3, 1, 2)
-            uv = project_points(pts[k].reshape(1, -1, 3).expand(b, -1, -1), K, R, t)
-            g = torch.stack([uv[..., 0] / W * 2 - 1, uv[..., 1] / H * 2 - 1], -1)  # grid_sample coords
-            looked = F.grid_sample(fk, g[:, None], mode="bilinear", padding_mode="border", align_corners=False)
-            out.append(looked[:, :, 0].view(b, -1, p * p, d).mean(3).transpose(1, 2))  # (B, P², C)
+            looked = lookup_points(proj(x).permute(0, 3, 1, 2), pts[:, k].reshape(b, -1, 3), K, R, t, image_hw)
+            out.append(looked.view(b, p * p, d, -1).mean(2))  # (B, P², C)
         return torch.cat(out, 1)
 
 
@@ -144,18 +133,12 @@ class PixelAlignedField(nn.Module):
     at its projection into its input image and its own position (PixelNeRF-style conditioning; not
     in the paper). The wrapped field needs ``point_channels`` = feature channels + 3.
 
-    Built per render by :class:`moremouse.models.reconstructor.MoReMouseNet`; behaves like the
+    Built per render by :class:`moremouse.models.reconstructor.MoReMouseNet`; called like the
     wrapped field (``forward(triplanes, points, heads)``)."""
 
     def __init__(self, field: nn.Module, feat: Tensor, K: Tensor, R: Tensor, t: Tensor, image_hw: tuple):
         super().__init__()
         self.field, self.feat, self.cam, self.image_hw = field, feat, (K, R, t), image_hw
-
-    def __getattr__(self, name: str):
-        try:
-            return super().__getattr__(name)
-        except AttributeError:
-            return getattr(self.field, name)
 
     def forward(self, triplanes: Tensor, points: Tensor, heads=None):
         pf = lookup_points(self.feat, points, *self.cam, self.image_hw)

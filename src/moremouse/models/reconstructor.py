@@ -61,9 +61,9 @@ class MoReMouseNet(nn.Module):
         frame: the reconstruction frame, one of :data:`FRAMES` (default ``world``, the frame of
             checkpoints written before the option existed).
         input_camera: input-camera conditioning, one of :data:`INPUT_CAMERA` (default ``none``).
-        lift: ``none`` (paper: learned triplane queries only), ``project`` or ``project_skip``
-            (non-paper): the queries (and with ``_skip`` the output planes) also get the patch
-            features back-projected through the input camera, see :mod:`moremouse.models.lifting`.
+        lift: ``none`` (the paper's learned triplane queries only) or one of our own additions,
+            ``project``, ``project_skip``, ``project_pixels``, ``pixel_aligned``: image features
+            back-projected through the input camera, see :mod:`moremouse.models.lifting`.
     """
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],

@@ -50,7 +50,7 @@ frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)
 input_camera: none
-# query lift (not in the paper): none = learned triplane queries only (paper); project = each
-# query also gets the image patch features at its projection into the input image (needs
-# frame: input_view; see moremouse.models.lifting)
+# image lift: none = the paper's learned triplane queries only; the other values
+# (project, project_skip, project_pixels, pixel_aligned; moremouse.models.lifting) are our own
+# additions, not in the paper
 lift: none

@@ -49,8 +49,8 @@ frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)
 input_camera: none
-# image lift (not in the paper; moremouse.models.lifting): none = learned triplane queries only
-# (paper); project = queries also get the patch features back-projected through the input camera;
+# image lift (moremouse.models.lifting): none = the paper's learned triplane queries only; the
+# rest are our own additions, not in the paper: project = queries also get the patch features back-projected through the input camera;
 # project_skip / project_pixels = also added to the output planes (from patches / a pixel conv map);
 # pixel_aligned = project + every field query gets the pixel features at its projection and its
 # position. CPU deviation: pixel_aligned (with frame world the network is given the input camera's
