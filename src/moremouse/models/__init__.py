@@ -7,7 +7,7 @@ Pipeline (each stage a registry component, chosen by key in ``configs/model/*.ya
       (-> lift, optional: patch / pixel features back-projected through the input camera, lifting.py)
       -> triplane decoder   kind "triplane_decoder": "transformer"           -> triplanes (B, 3, C, H_t, W_t)
       -> field              kind "field":            "multihead_mlp"         points (B,N,3) -> density / features / deformation
-      -> renderer           kind "volume_renderer":  "nerf"                  -> images dict
+      -> renderer           kind "volume_renderer":  "nerf" (stage 1) | "dmtet" (stage 2, explicit mesh) -> images dict
 
 Typical use::
 
@@ -38,12 +38,13 @@ from .activations import trunc_exp
 from .encoders import Dinov2Encoder, ViTTinyEncoder
 from .field import MultiHeadMLPField, sample_triplanes
 from .nerf_renderer import NeRFRenderer
+from .dmtet import DMTetRenderer
 from .rays import composite_weights, pixel_centers, ray_sphere_intersect, sample_along_rays
 from .reconstructor import MoReMouseNet
 from .triplane_decoder import TriplaneTransformer
 
 __all__ = [
     "MoReMouseNet", "Dinov2Encoder", "ViTTinyEncoder", "TriplaneTransformer", "MultiHeadMLPField",
-    "NeRFRenderer", "sample_triplanes", "trunc_exp", "ray_sphere_intersect", "sample_along_rays",
+    "NeRFRenderer", "DMTetRenderer", "sample_triplanes", "trunc_exp", "ray_sphere_intersect", "sample_along_rays",
     "composite_weights", "pixel_centers",
 ]

@@ -171,14 +171,19 @@ class MoReMouseNet(nn.Module):
                **kwargs: Any) -> Dict[str, Tensor]:
         """Render triplanes from ``cameras`` (one ``Cameras`` of V views or B of them); see
         :meth:`moremouse.models.nerf_renderer.NeRFRenderer.forward` for ``pixels`` and the outputs."""
-        field = self.field
-        if self.lift == "pixel_aligned":
-            condition = getattr(triplanes, CONDITION_ATTR, None)
-            if condition is None:
-                raise ValueError("this model is pixel-aligned (model.lift=pixel_aligned): render the triplanes exactly "
-                                 "as encode() returned them (they carry the input image's features)")
-            field = PixelAlignedField(self.field, *condition)
-        return self.renderer(field, triplanes, cameras, pixels, **kwargs)
+        return self.renderer(self.conditioned_field(triplanes), triplanes, cameras, pixels, **kwargs)
+
+    def conditioned_field(self, triplanes: Tensor) -> nn.Module:
+        """The field to query for ``triplanes`` as :meth:`encode` returned them:
+        ``field(triplanes, points (B,N,3), heads=[...]) -> {head: (B,N,k)}`` (points in the model
+        frame). A pixel-aligned model's field also reads the input image's features."""
+        if self.lift != "pixel_aligned":
+            return self.field
+        condition = getattr(triplanes, CONDITION_ATTR, None)
+        if condition is None:
+            raise ValueError("this model is pixel-aligned (model.lift=pixel_aligned): render the triplanes exactly "
+                             "as encode() returned them (they carry the input image's features)")
+        return PixelAlignedField(self.field, *condition)
 
     def render_world(self, triplanes: Tensor, cameras: Union[Cameras, Sequence[Cameras]],
                      input_R: Optional[Tensor] = None, pixels: Optional[Tensor] = None,

@@ -85,7 +85,7 @@ class MoReMouseSystem(L.LightningModule):
                 shape = (idx.shape[-1], 1)  # an n×1 'image' per view
             cams = target_cameras(batch)
             pred = self.net.render_world(tri, cams, batch["input_R"], pix)
-            pred = {k: x.reshape(b, v, *shape, x.shape[-1]) for k, x in pred.items()}
+            pred = {k: x.reshape(b, v, *shape, x.shape[-1]) if x.dim() > 2 else x for k, x in pred.items()}
             full = {k: batch[f"target_{k}"] for k in ("rgb", "mask", "depth", "embedding", "normal")
                     if f"target_{k}" in batch}
             target = {k: x.reshape(b, v, *shape, x.shape[-1]) for k, x in gather_pixels(full, idx).items()}
@@ -98,12 +98,15 @@ class MoReMouseSystem(L.LightningModule):
     # -- steps --------------------------------------------------------------------------------
     def training_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         pred, target = self._render_batch(batch, random_rays=bool(self.rays_per_view or self.patch_size))
-        total, terms = self.criterion(flatten_views(pred), flatten_views(target))
+        total, terms = self.criterion(with_scene_terms(flatten_views(pred), pred), flatten_views(target))
         bs = batch["input_rgb"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=bs)
         for k, val in terms.items():
             if k != "total":
                 self.log(f"train/{k}", val, batch_size=bs)
+        if "num_faces" in pred:  # explicit-mesh stage: surface size and scenes without a surface
+            self.log("train/num_faces", pred["num_faces"].mean(), batch_size=bs)
+            self.log("train/empty_scenes", pred["empty"].float().sum(), batch_size=bs)
         return total
 
     def validation_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> None:
@@ -112,7 +115,7 @@ class MoReMouseSystem(L.LightningModule):
         value = psnr(p["rgb"].clamp(0, 1), t["rgb"]).mean()
         self._val_psnr.append(float(value))
         self.log("val/psnr", value, prog_bar=True, batch_size=batch["input_rgb"].shape[0])
-        total, _ = self.criterion(p, t)
+        total, _ = self.criterion(with_scene_terms(p, pred), t)
         self.log("val/loss", total, batch_size=batch["input_rgb"].shape[0])
         if batch_idx == 0:
             self._val_batch = {"input": batch["input_rgb"].detach().cpu(),
@@ -145,6 +148,12 @@ class MoReMouseSystem(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
         set_rng_state(checkpoint.get("moremouse_rng"))
+
+
+def with_scene_terms(flat: Dict[str, torch.Tensor], pred: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+    """``flat`` plus the per-scene (B,) values of ``pred`` (the DMTet regularisers), which
+    :func:`flatten_views` drops."""
+    return {**flat, **{k: x for k, x in pred.items() if torch.is_tensor(x) and x.dim() == 1}}
 
 
 def validation_grid(vb: Dict[str, torch.Tensor], max_scenes: int = 4):
