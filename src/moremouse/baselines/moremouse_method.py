@@ -1,50 +1,133 @@
-"""A trained MoReMouse checkpoint as an evaluation method."""
+"""A trained MoReMouse checkpoint as an evaluation method.
+
+Loading a checkpoint never needs the DINOv2 weights folder: the checkpoint holds every weight, so
+a ``dinov2`` encoder trained from ``pretrained=<folder or hub id>`` is rebuilt with random init
+(``pretrained=None``) in the architecture read off the checkpoint's own encoder weights (see
+:func:`dinov2_config_from_state`), and the checkpoint's weights then replace the random ones.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Dict, Optional
+import re
+from typing import Any, Dict, Mapping, Optional
 
 import torch
 from torch import Tensor, nn
 
 from ..cameras import Cameras
 from ..registry import register
+from ..utils.checkpoint import CheckpointError, load_state_dict_checked, load_training_checkpoint
+from ..utils.config import plain_dict
 from .base import ReconstructionMethod
+
+#: where the Hugging Face ``Dinov2Model`` sits inside MoReMouseNet's state dict
+DINOV2_PREFIX = "encoder.model."
+
+
+def _swiglu_ratio(hidden: int, features: int) -> float:
+    """The ``mlp_ratio`` for which transformers' SwiGLU FFN has ``features`` hidden units (an
+    integer ratio when one fits: recent ``Dinov2Config`` versions accept only integers)."""
+    def units(ratio: float) -> int:
+        return (int(int(hidden * ratio) * 2 / 3) + 7) // 8 * 8
+
+    fractions = (n / hidden for n in range(max(1, int(features * 1.5) - 16), int(features * 1.5) + 17))
+    for ratio in (*range(1, 17), *fractions):
+        if units(ratio) == features:
+            return ratio
+    raise ValueError(f"no mlp_ratio gives a SwiGLU FFN of {features} units at width {hidden}")
+
+
+def dinov2_config_from_state(state: Mapping[str, Tensor], prefix: str = DINOV2_PREFIX) -> Dict[str, Any]:
+    """``Dinov2Config`` fields of the ViT whose weights ``state`` holds under ``prefix``.
+
+    Read off the tensors: hidden_size and patch_size (patch projection), image_size (position
+    embeddings), num_hidden_layers (layer indices), mlp_ratio and use_swiglu_ffn (MLP weights),
+    qkv_bias and use_mask_token (present keys). ``num_attention_heads`` changes no shape: it is
+    taken as hidden_size / 64, the head width of every released DINOv2 (small 6, base 12,
+    large 16, giant 24 heads); layer_norm_eps and the activation keep the DINOv2 defaults.
+    """
+    sd = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+    proj = sd.get("embeddings.patch_embeddings.projection.weight")
+    pos = sd.get("embeddings.position_embeddings")
+    layers = {int(m.group(1)) for k in sd for m in [re.match(r"encoder\.layer\.(\d+)\.", k)] if m}
+    if proj is None or pos is None or not layers:
+        raise ValueError(f"no DINOv2 weights under {prefix!r} (need the patch projection, position embeddings "
+                         "and encoder layers)")
+    hidden, patch = int(proj.shape[0]), int(proj.shape[-1])
+    side = int(round((int(pos.shape[1]) - 1) ** 0.5))
+    layer0 = {k[len("encoder.layer.0."):]: v for k, v in sd.items() if k.startswith("encoder.layer.0.")}
+    swiglu = any(k.startswith(("mlp.gate_proj.", "mlp.weights_in.")) for k in layer0)
+    if swiglu:
+        out = layer0.get("mlp.down_proj.weight", layer0.get("mlp.weights_out.weight"))
+        ratio = _swiglu_ratio(hidden, int(out.shape[1]))
+    else:
+        ratio = int(layer0["mlp.fc1.weight"].shape[0]) / hidden
+    return dict(hidden_size=hidden, patch_size=patch, image_size=side * patch, num_hidden_layers=max(layers) + 1,
+                num_attention_heads=max(1, hidden // 64), mlp_ratio=int(ratio) if float(ratio).is_integer() else ratio,
+                use_swiglu_ffn=swiglu, use_mask_token="embeddings.mask_token" in sd,
+                qkv_bias=any(k.endswith(("q_proj.bias", "query.bias")) for k in layer0))
+
+
+def offline_model_config(model_cfg: Mapping[str, Any], state: Mapping[str, Tensor]) -> Dict[str, Any]:
+    """``model_cfg`` with a pretrained ``dinov2`` encoder replaced by its random-init twin (same
+    architecture, from ``state``), so building the network reads no weights from disk."""
+    cfg = plain_dict(model_cfg)
+    enc = plain_dict(cfg.get("encoder"))
+    if enc.get("name") != "dinov2" or enc.get("pretrained", "facebook/dinov2-base") is None:
+        return cfg
+    enc["config"] = dinov2_config_from_state(state)  # a pretrained build ignored any ``config``
+    enc["pretrained"] = None
+    cfg["encoder"] = enc
+    return cfg
 
 
 def load_network(ckpt_path: str, map_location: str = "cpu") -> nn.Module:
-    """MoReMouseNet from a Lightning checkpoint of :class:`MoReMouseSystem` (weights only)."""
+    """MoReMouseNet from a Lightning checkpoint of :class:`MoReMouseSystem` (weights only; no
+    DINOv2 files needed). One-line :class:`~moremouse.utils.checkpoint.CheckpointError` for an
+    empty, corrupt or foreign file and for weights that do not fit the checkpoint's model config."""
     from ..models import MoReMouseNet
 
-    path = Path(ckpt_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {ckpt_path}")
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    ckpt = load_training_checkpoint(ckpt_path, map_location)
     try:
         model_cfg = ckpt["hyper_parameters"]["model"]
         state = {k[len("net."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{ckpt_path}: not a moremouse training checkpoint (need hyper_parameters.model "
-                         f"and state_dict with net.* weights)") from exc
+        raise CheckpointError(f"{ckpt_path}: not a moremouse training checkpoint (need hyper_parameters.model "
+                              f"and state_dict with net.* weights)") from exc
+    if not state:
+        raise CheckpointError(f"{ckpt_path}: not a moremouse training checkpoint (no net.* weights in its state_dict)")
+    try:
+        model_cfg = offline_model_config(model_cfg, state)
+    except (ValueError, KeyError, AttributeError) as exc:
+        raise CheckpointError(f"{ckpt_path}: cannot read the encoder architecture off its weights ({exc})") from exc
     net = MoReMouseNet.from_config(model_cfg)
-    net.load_state_dict(state)
+    load_state_dict_checked(net, state, ckpt_path)
     return net.eval()
+
+
+def _net_device(net: nn.Module) -> torch.device:
+    p = next(iter(net.parameters()), None)
+    return p.device if p is not None else torch.device("cpu")
 
 
 @register("baseline", "moremouse")
 class MoReMouseMethod(ReconstructionMethod):
-    """MoReMouse (triplane LRM + NeRF) from a checkpoint (``ckpt_path``) or an in-memory network."""
+    """MoReMouse (triplane LRM + NeRF) from a checkpoint (``ckpt_path``) or an in-memory network.
+
+    ``device=None`` (default) keeps the network where it is (a network handed in after GPU
+    training stays on the GPU; a checkpoint loads on the CPU); a device moves it there.
+    """
 
     label = "MoReMouse"
     uses_image = True
 
-    def __init__(self, ckpt_path: Optional[str] = None, net: Optional[nn.Module] = None, device: str = "cpu",
-                 label: Optional[str] = None) -> None:
+    def __init__(self, ckpt_path: Optional[str] = None, net: Optional[nn.Module] = None,
+                 device: Optional[str] = None, label: Optional[str] = None) -> None:
         if (ckpt_path is None) == (net is None):
             raise ValueError("MoReMouseMethod needs exactly one of ckpt_path or net")
-        self.net = (net if net is not None else load_network(ckpt_path)).to(device).eval()
-        self.device = device
+        net = net if net is not None else load_network(ckpt_path)
+        self.device = _net_device(net) if device is None else torch.device(device)
+        self.net = net.to(self.device).eval()
         if label:
             self.label = label
 

@@ -159,8 +159,9 @@ def run_diagnostics(ckpt_path: Path, data_root: Path, settings: Dict[str, Any], 
                     resolution: Optional[int] = None, probe_samples: int = 200) -> Dict[str, Any]:
     """Measurements 1–6 on one checkpoint (see the module docstring) -> the summary dict."""
     from ..baselines.moremouse_method import load_network
+    from ..utils.checkpoint import load_training_checkpoint
 
-    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    ckpt = load_training_checkpoint(ckpt_path)
     net = load_network(str(ckpt_path))
     eval_ds, train_ds = make_dataset(data_root, "eval", settings), make_dataset(data_root, "train", settings)
     indices = evenly_spaced(len(eval_ds), scenes)

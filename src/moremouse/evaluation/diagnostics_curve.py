@@ -9,8 +9,7 @@ import re
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
-import torch
-
+from ..utils.checkpoint import load_training_checkpoint
 from .diagnostics_inputs import collect_predictions, evenly_spaced, input_dependence, make_dataset
 
 log = logging.getLogger("moremouse.diagnostics")
@@ -26,7 +25,7 @@ def list_checkpoints(ckpt_dir: Path) -> List[Tuple[int, Path]]:
         if m:
             step = int(m.group(1))
         else:
-            step = int(torch.load(p, map_location="cpu", weights_only=True).get("global_step", -1))
+            step = int(load_training_checkpoint(p).get("global_step", -1))
         by_step.setdefault(step, p)
     return sorted(by_step.items())
 

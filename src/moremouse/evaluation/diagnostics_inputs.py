@@ -29,7 +29,7 @@ from torch import Tensor, nn
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..metrics import mask_iou, paired_difference, psnr
-from ..systems.targets import resize_targets
+from ..data.targets import resize_targets
 from .control_report import interval_better
 from .controls import ControlInput, blank_input, shuffled_input
 

@@ -47,15 +47,19 @@ def _norm(tensors: Sequence[Optional[Tensor]]) -> float:
     return math.sqrt(sum(float(t.detach().double().pow(2).sum()) for t in tensors if t is not None))
 
 
-def build_system(ckpt: Mapping[str, Any]) -> nn.Module:
+def build_system(ckpt: Mapping[str, Any], source: Any = "checkpoint") -> nn.Module:
     """The checkpoint's :class:`~moremouse.systems.MoReMouseSystem` rebuilt from its own
     hyper-parameters (model, loss, optim, fg_ray_fraction) with its weights loaded."""
+    from ..baselines.moremouse_method import offline_model_config
     from ..registry import build
+    from ..utils.checkpoint import load_state_dict_checked
 
     hp = ckpt["hyper_parameters"]
-    system = build("system", "moremouse", model=hp["model"], loss=hp["loss"], optim=hp["optim"],
+    net_state = {k[len("net."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+    model = offline_model_config(hp["model"], net_state)  # no DINOv2 files needed: the checkpoint has the weights
+    system = build("system", "moremouse", model=model, loss=hp["loss"], optim=hp["optim"],
                    fg_ray_fraction=float(hp.get("fg_ray_fraction", 0.5)))
-    system.load_state_dict(ckpt["state_dict"])
+    load_state_dict_checked(system, ckpt["state_dict"], source, "training system")
     return system
 
 

@@ -195,20 +195,15 @@ def summarize(views: List[Dict[str, Any]], cross: List[List[float]]) -> Dict[str
 
 
 def load_checkpoint_network(ckpt_path: Optional[str]) -> Any:
-    """MoReMouseNet from a training checkpoint; FileNotFoundError / ValueError with a one-line message."""
+    """MoReMouseNet from a training checkpoint; a bad file gives one line (InputError / CheckpointError)."""
     from ..baselines.moremouse_method import load_network
+    from ..errors import ConfigError, InputNotFoundError
 
     if not ckpt_path:
-        raise ValueError("give ckpt=PATH (a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt)")
+        raise ConfigError("give ckpt=PATH (a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt)")
     if not Path(ckpt_path).is_file():
-        raise FileNotFoundError(f"checkpoint not found: {ckpt_path}")
-    try:
-        return load_network(str(ckpt_path))
-    except (FileNotFoundError, ValueError):
-        raise
-    except Exception as exc:  # unpickling / zip / state-dict errors: torch's messages span many lines
-        msg = " ".join(str(exc).split())
-        raise ValueError(f"{ckpt_path}: not a valid moremouse checkpoint ({type(exc).__name__}: {msg[:200]})") from exc
+        raise InputNotFoundError(f"checkpoint not found: {ckpt_path}")
+    return load_network(str(ckpt_path))  # corrupt / foreign / mismatching files: one CheckpointError line
 
 
 def run_real_frame(ckpt_path: str, out: Path, cfg: RealFrameConfig, assets_root: Optional[str] = None,

@@ -18,8 +18,8 @@ from tqdm import tqdm
 
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
-from ..losses import lpips_or_reason
-from ..systems.targets import resize_targets
+from ..perceptual import lpips_or_reason
+from ..data.targets import resize_targets
 from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
                        write_per_view_csv, write_results_table, write_summary_json)
 from ..utils.images import save_png, tile_grid

@@ -1,4 +1,4 @@
-"""Image-space loss terms: LPIPS (AlexNet; the network comes from :mod:`.lpips_net`) and D-SSIM.
+"""Image-space loss terms: LPIPS (AlexNet; the network comes from :mod:`moremouse.perceptual.lpips_net`) and D-SSIM.
 
 Both compare whole images (B,H,W,3), so with ray-subset training they need patches
 (``model.patch_size``), not scattered rays; ``needs_images`` tells the training system so.
@@ -11,7 +11,7 @@ from typing import Dict, Optional
 from torch import Tensor, nn
 
 from ..registry import register
-from .lpips_net import get_lpips
+from ..perceptual.lpips_net import get_lpips
 from .terms import _get
 
 
@@ -55,7 +55,7 @@ class SSIMLoss(nn.Module):
         self.key = key
 
     def forward(self, pred: Dict[str, Tensor], target: Dict[str, Tensor]) -> Tensor:
-        from ..metrics.image import ssim  # metrics import the losses package: resolve at call time
+        from ..metrics.image import ssim  # at call time: the loss registry loads without the metrics
 
         p, t = _get(pred, self.key, "ssim", "pred"), _get(target, self.key, "ssim", "target")
         if p.dim() != 4 or min(p.shape[1:3]) < 11:

@@ -18,7 +18,7 @@ from typing import Dict, Optional, Sequence
 import torch
 from torch import Tensor
 
-from ..losses.lpips_net import LpipsHandle
+from ..perceptual.lpips_net import LpipsHandle
 from ..registry import register
 
 
@@ -92,7 +92,7 @@ def evaluate_images(pred: Tensor, target: Tensor, pred_mask: Optional[Tensor] = 
         pred, target: (B,H,W,3) images in [0,1].
         pred_mask, target_mask: (B,H,W[,1]) masks for IoU (e.g. rendered opacity vs visual-hull mask);
             IoU is None when either is missing.
-        lpips: handle from :func:`moremouse.losses.lpips_or_reason`; None -> LPIPS None + reason.
+        lpips: handle from :func:`moremouse.perceptual.lpips_or_reason`; None -> LPIPS None + reason.
         chunk: images per LPIPS / SSIM call (bounds memory).
     Returns:
         ``{"per_image": {key: list[float] | None}, "mean": {key: float | None},
