@@ -9,7 +9,6 @@ import torch
 from moremouse.body.base import PoseParams
 from moremouse.cameras import dannce_like_rig
 from moremouse.capture import CaptureSequence, CaptureWriter, write_preview
-from moremouse.capture import layout as layout_mod
 from moremouse.capture.layout import expand_ranges, frame_ranges
 
 W, H = 24, 20
@@ -87,7 +86,9 @@ def test_crash_mid_frame_leaves_no_half_frame(tmp_path, monkeypatch):
     root = tmp_path / "cap"
     w = _writer(root)
     w.write_frame(0, *_frame(0))
-    real = layout_mod.Image.Image.save
+    from PIL import Image
+
+    real = Image.Image.save
     calls = {"n": 0}
 
     def flaky(self, fp, *a, **k):
@@ -96,7 +97,7 @@ def test_crash_mid_frame_leaves_no_half_frame(tmp_path, monkeypatch):
             raise OSError("disk full (simulated)")
         return real(self, fp, *a, **k)
 
-    monkeypatch.setattr(layout_mod.Image.Image, "save", flaky)
+    monkeypatch.setattr(Image.Image, "save", flaky)
     with pytest.raises(OSError):
         w.write_frame(1, *_frame(1))
     monkeypatch.undo()

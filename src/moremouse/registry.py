@@ -216,16 +216,35 @@ find = REGISTRY.find
 build = REGISTRY.build
 
 
+def _target_path(node: Any, path: str = "") -> Optional[str]:
+    """Dotted path of the first ``_target_`` key anywhere inside ``node`` (mappings and lists), or None."""
+    if isinstance(node, dict):
+        if "_target_" in node:
+            return path
+        items = node.items()
+    elif isinstance(node, (list, tuple)):
+        items = enumerate(node)
+    else:
+        return None
+    for key, value in items:
+        found = _target_path(value, f"{path}.{key}" if path else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 def build_from_cfg(kind: str, cfg: Any, **extra: Any) -> Any:
     """Build a component from a config node ``{name: key, ...kwargs}``.
 
-    Only the registry key selects code: ``_target_`` or import paths are refused.
+    Only the registry key selects code: ``_target_`` (anywhere in the node) or import paths are refused.
     """
     from .utils.config import plain_dict
 
     cfg = plain_dict(cfg)
-    if "_target_" in cfg:
-        raise RegistryError(f"{kind} config may not use _target_ (configs name components by registry key)")
+    where = _target_path(cfg)
+    if where is not None:
+        raise RegistryError(f"{kind} config may not use _target_ (found at {where or 'its top level'}; "
+                            "configs name components by registry key)")
     if "name" not in cfg:
         raise RegistryError(f"{kind} config needs a 'name' key; known: {', '.join(REGISTRY.keys(kind))}")
     name = cfg.pop("name")

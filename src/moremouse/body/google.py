@@ -18,7 +18,9 @@ from typing import Optional
 
 import numpy as np
 
+from ..errors import InputError
 from ..registry import register
+from ..utils.files import existing_file, read_text
 from ..utils.obj import read_obj_mesh
 from ..utils.paths import asset
 from .articulated import ArticulatedBody
@@ -41,21 +43,33 @@ KEYPOINT_JOINTS = {
 
 
 def _read_bones(path: Path):
-    if not path.is_file():
-        raise FileNotFoundError(f"Google bone config not found: {path} (expected rows name,id,parent,x,y,z)")
+    what = "Google bone config (rows name,id,parent,x,y,z)"
     names, parents, pos = [], [], []
-    for line in path.read_text().splitlines():
+    for ln, line in enumerate(read_text(path, what).splitlines(), 1):
         if not line.strip() or line.startswith("#"):
             continue
         p = line.split(",")
-        if len(p) != 6:
-            raise ValueError(f"{path}: expected 'name,id,parent,x,y,z' rows, got {line!r}")
+        try:
+            if len(p) != 6:
+                raise ValueError("6 fields needed")
+            parents.append(int(p[2]))
+            pos.append([float(x) for x in p[3:]])
+        except ValueError:
+            raise InputError(f"{path}:{ln}: expected a 'name,id,parent,x,y,z' row, got {line!r}") from None
         names.append(p[0])
-        parents.append(int(p[2]))
-        pos.append([float(x) for x in p[3:]])
+    if not names:
+        raise InputError(f"{path}: no bone rows (expected {what})")
     parents = np.asarray(parents)
     parents[0] = -1  # the file marks the root as its own parent
     return names, parents, np.asarray(pos)
+
+
+def _read_weights(path: Path) -> np.ndarray:
+    existing_file(path, "Google skinning weights (rows 'vertex_id,w_0..w_17')")
+    try:
+        return np.loadtxt(path, delimiter=",", ndmin=2)
+    except ValueError as exc:  # also UnicodeDecodeError of a binary file
+        raise InputError(f"{path}: not a CSV of skinning weights ({type(exc).__name__}: {exc})") from exc
 
 
 @register("body", "google")
@@ -69,11 +83,9 @@ class GoogleMouse(ArticulatedBody):
         v, f = mesh["vertices"], mesh["faces"]
         names, parents, pos = _read_bones(root / "bone_config_world.csv")
         wpath = root / "vertex_weights_simplified_skin.csv"
-        if not wpath.is_file():
-            raise FileNotFoundError(f"Google skinning weights not found: {wpath} (expected rows 'vertex_id,w_0..w_17')")
-        W = np.loadtxt(wpath, delimiter=",", ndmin=2)
+        W = _read_weights(wpath)
         if W.shape != (len(v), len(names) + 1):
-            raise ValueError(f"{wpath}: expected shape ({len(v)}, {len(names) + 1}), got {W.shape}")
+            raise InputError(f"{wpath}: expected shape ({len(v)}, {len(names) + 1}), got {W.shape}")
         W = W[np.argsort(W[:, 0]), 1:]
         W = W / W.sum(1, keepdims=True)
         shift = np.array([pos[0, 0], 0.5 * (v[:, 1].min() + v[:, 1].max()), 0.0])

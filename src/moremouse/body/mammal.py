@@ -87,17 +87,10 @@ def mammal_joint_groups(names: List[str]) -> Dict[str, List[int]]:
 
 
 def load_texture(path) -> np.ndarray:
-    """(H,W,3) float [0,1] image."""
-    from PIL import Image
+    """(H,W,3) float [0,1] image at the file's full bit depth (16-bit PNGs keep 16 bits)."""
+    from ..utils.images import read_image
 
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"texture image not found: {p} (expected an RGB image)")
-    try:
-        img = np.asarray(Image.open(p).convert("RGB"), dtype=np.float32) / 255.0
-    except Exception as exc:
-        raise ValueError(f"{p}: not a readable image ({type(exc).__name__}: {exc})") from exc
-    return img
+    return read_image(Path(path), "texture image", channels=3)
 
 
 @register("body", "mammal")

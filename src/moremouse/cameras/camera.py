@@ -215,8 +215,8 @@ class Cameras:
             dist = torch.tensor([c.get("dist", [0.0] * 5) for c in cams], dtype=dtype)
             names = [c.get("name", f"cam{i}") for i, c in enumerate(cams)]
             return cls(K, R, t, d["width"], d["height"], dist, names, d.get("near", 0.01), d.get("far", 1.0e4))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"malformed camera dict: {exc}") from exc
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"malformed camera dict: {type(exc).__name__}: {exc}") from exc
 
     def save(self, path: str) -> None:
         """Write the moremouse camera JSON atomically."""
@@ -227,12 +227,14 @@ class Cameras:
 
     @classmethod
     def load(cls, path: str, dtype: torch.dtype = torch.float32) -> "Cameras":
-        with open(path) as f:
-            d = json.load(f)
+        from ..errors import InputError
+        from ..utils.files import read_json
+
+        d = read_json(path, "moremouse camera JSON")
         try:
             return cls.from_dict(d, dtype)
         except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from exc
+            raise InputError(f"{path}: {exc}") from exc
 
 
 def distort_normalized(xy: Tensor, dist: Tensor) -> Tensor:

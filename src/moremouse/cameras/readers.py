@@ -7,14 +7,14 @@ So R = rᵀ and K = Kᵀ (K keeps DANNCE's non-zero skew).
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
+from ..errors import InputError
+from ..utils.files import existing_file, read_json, read_toml
 from .camera import Cameras
 
 #: Raw markerless_mouse_1 video size.
@@ -22,8 +22,7 @@ DANNCE_SIZE = (1152, 1024)
 
 
 def _need(path: str) -> None:
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"calibration file not found: {path}")
+    existing_file(path, "calibration file")
 
 
 def _dannce_cameras(entries: Sequence[dict], width: int, height: int, dtype) -> Cameras:
@@ -45,6 +44,9 @@ def read_dannce_mat(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras
 
     try:
         m = scipy.io.loadmat(path)
+    except Exception as exc:  # scipy's MatReadError / ValueError / OSError name no file
+        raise InputError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from exc
+    try:
         params, camnames = m["params"], m["camnames"]
         names = [str(np.asarray(c).reshape(-1)[0]) for c in camnames.reshape(-1)]
         entries = []
@@ -54,7 +56,7 @@ def read_dannce_mat(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras
             entries.append({"name": names[i], "K": s["K"], "r": s["r"], "t": s["t"],
                             "RDistort": s["RDistort"], "TDistort": s["TDistort"]})
     except (KeyError, IndexError, ValueError) as exc:
-        raise ValueError(f"{path}: not a Label3D/DANNCE calibration (need 'params' with K, r, t, "
+        raise InputError(f"{path}: not a Label3D/DANNCE calibration (need 'params' with K, r, t, "
                          f"RDistort, TDistort and 'camnames'): {exc}") from exc
     return _dannce_cameras(entries, size[0], size[1], dtype)
 
@@ -62,13 +64,12 @@ def read_dannce_mat(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras
 def read_dannce_json(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras:
     """Read the plain-JSON form of the DANNCE calibration (keys K_matlab, r_matlab, t, RDistort, TDistort)."""
     _need(path)
-    with open(path) as f:
-        d = json.load(f)
+    d = read_json(path, "DANNCE calibration JSON")
     try:
         entries = [{"name": c["name"], "K": c["K_matlab"], "r": c["r_matlab"], "t": c["t"],
                     "RDistort": c["RDistort"], "TDistort": c["TDistort"]} for c in d["cameras"]]
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: expected 'cameras' with K_matlab, r_matlab, t, RDistort, TDistort: {exc}") from exc
+        raise InputError(f"{path}: expected 'cameras' with K_matlab, r_matlab, t, RDistort, TDistort: {exc}") from exc
     return _dannce_cameras(entries, size[0], size[1], dtype)
 
 
@@ -86,15 +87,10 @@ def rodrigues(rvec: np.ndarray) -> np.ndarray:
 def read_anipose_toml(path: str, dtype=torch.float32) -> Cameras:
     """Read an anipose ``calibration.toml`` ([cam_i] name, size, matrix, distortions, rotation, translation)."""
     _need(path)
-    try:
-        import tomllib  # py>=3.11
-    except ModuleNotFoundError:  # pragma: no cover - python 3.10
-        import tomli as tomllib
-    with open(path, "rb") as f:
-        d = tomllib.load(f)
+    d = read_toml(path, "anipose calibration.toml")
     cams = [v for k, v in sorted(d.items()) if k.startswith("cam_") and isinstance(v, dict)]
     if not cams:
-        raise ValueError(f"{path}: no [cam_N] tables found (anipose calibration format expected)")
+        raise InputError(f"{path}: no [cam_N] tables found (anipose calibration format expected)")
     try:
         sizes = {tuple(int(s) for s in c["size"]) for c in cams}
         if len(sizes) != 1:
@@ -109,7 +105,7 @@ def read_anipose_toml(path: str, dtype=torch.float32) -> Cameras:
             dist[i, : dd.size] = dd
         names = [str(c.get("name", f"cam{i}")) for i, c in enumerate(cams)]
     except (KeyError, ValueError) as exc:
-        raise ValueError(f"{path}: malformed anipose calibration: {exc}") from exc
+        raise InputError(f"{path}: malformed anipose calibration: {exc}") from exc
     return Cameras(torch.tensor(K, dtype=dtype), torch.tensor(R, dtype=dtype), torch.tensor(t, dtype=dtype),
                    w, h, torch.tensor(dist, dtype=dtype), names, near=1.0, far=1.0e5)
 
@@ -122,10 +118,9 @@ def read_cameras(path: str, size: Optional[Sequence[int]] = None, dtype=torch.fl
         return read_anipose_toml(path, dtype)
     if path.endswith(".json"):
         _need(path)
-        with open(path) as f:
-            d = json.load(f)
+        d = read_json(path, "camera JSON")
         cams = d.get("cameras") if isinstance(d, dict) else None
         if cams and "K_matlab" in cams[0]:
             return read_dannce_json(path, tuple(size) if size else DANNCE_SIZE, dtype)
         return Cameras.load(path, dtype)
-    raise ValueError(f"unknown calibration format: {path} (expected .mat, .toml or .json)")
+    raise InputError(f"unknown calibration format: {path} (expected .mat, .toml or .json)")

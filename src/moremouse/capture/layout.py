@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
-from PIL import Image
 
-from ..utils.images import save_png
+from ..utils.files import read_json as _read_json
+from ..utils.images import read_image_uint8, save_png
 from ..utils.paths import atomic_path
 
 FORMAT_NAME = "moremouse-capture"
@@ -126,22 +126,13 @@ def touch_marker(path: os.PathLike, payload: str = "") -> None:
 
 # -- readers ----------------------------------------------------------------------------------
 def read_png(path: os.PathLike, gray: bool = False) -> np.ndarray:
-    """(H,W,3) RGB or (H,W) gray uint8."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"capture image not found: {path}")
-    with Image.open(path) as im:
-        return np.asarray(im.convert("L" if gray else "RGB"))
+    """(H,W,3) RGB or (H,W) gray uint8 (a 16-bit image is rounded from its full depth, not clipped)."""
+    img = read_image_uint8(path, "capture mask" if gray else "capture image", channels=1 if gray else 3)
+    return img[..., 0] if gray else img
 
 
 def read_json(path: os.PathLike, what: str) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} not found: {path}")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    return _read_json(path, what)
 
 
 def frame_ranges(frames: Iterable[int]) -> List[List[int]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -11,9 +12,22 @@ import torch
 
 from ..body.base import PoseParams
 from ..cameras import Cameras
+from ..errors import InputError, InputNotFoundError
 from .layout import FORMAT_NAME, FORMAT_VERSION, CaptureLayout, read_json, read_png
 
 CameraSel = Optional[Sequence[Union[int, str]]]
+
+
+def read_npz(path: os.PathLike, what: str) -> Dict[str, np.ndarray]:
+    """Every array of an ``.npz`` (no pickles); a truncated or corrupt file is one InputError line."""
+    if not Path(path).is_file():
+        raise InputNotFoundError(f"{what} not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        detail = "not an npz of plain arrays" if "pickled" in str(exc) else f"{type(exc).__name__}: {exc}"
+        raise InputError(f"{path}: not a readable {what} .npz ({detail})") from exc
 
 
 class CaptureSequence:
@@ -33,17 +47,18 @@ class CaptureSequence:
         self.layout = CaptureLayout(root)
         self.root = Path(root)
         self.meta = read_json(self.layout.capture_json, "capture metadata (capture.json)")
-        if self.meta.get("format") != FORMAT_NAME:
-            raise ValueError(f"{self.layout.capture_json}: not a moremouse capture (format {self.meta.get('format')!r})")
+        fmt = self.meta.get("format") if isinstance(self.meta, dict) else type(self.meta).__name__
+        if fmt != FORMAT_NAME:
+            raise InputError(f"{self.layout.capture_json}: not a moremouse capture (format {fmt!r})")
         if int(self.meta.get("version", 0)) > FORMAT_VERSION:
-            raise ValueError(f"{self.layout.capture_json}: format version {self.meta['version']} is newer than "
+            raise InputError(f"{self.layout.capture_json}: format version {self.meta['version']} is newer than "
                              f"this reader ({FORMAT_VERSION})")
         self.dtype = dtype
         all_cams = Cameras.load(str(self.layout.cameras_json)) if self.layout.cameras_json.exists() else None
         if all_cams is None:
-            raise FileNotFoundError(f"camera file not found: {self.layout.cameras_json}")
-        if list(all_cams.names) != list(self.meta["cameras"]):
-            raise ValueError(f"{self.root}: cameras.json names {all_cams.names} differ from capture.json "
+            raise InputNotFoundError(f"camera file not found: {self.layout.cameras_json}")
+        if list(all_cams.names) != list(self.meta.get("cameras", [])):
+            raise InputError(f"{self.root}: cameras.json names {all_cams.names} differ from capture.json "
                              f"{self.meta['cameras']}")
         self.cameras = all_cams[self._camera_indices(all_cams.names, cameras)]
         done = set(self.layout.marked_frames())
@@ -97,8 +112,7 @@ class CaptureSequence:
         """faces (F,3) int64 [+ uvs (T,2), uv_faces (F,3)] from mesh.npz, or None."""
         if not self.layout.mesh_npz.exists():
             return None
-        with np.load(self.layout.mesh_npz) as z:
-            return {k: torch.as_tensor(z[k]) for k in z.files}
+        return {k: torch.as_tensor(v) for k, v in read_npz(self.layout.mesh_npz, "capture mesh").items()}
 
     # -- frames -------------------------------------------------------------------------------
     def __getitem__(self, i: int) -> Dict[str, object]:
@@ -118,7 +132,7 @@ class CaptureSequence:
         H, W = self.cameras.height, self.cameras.width
         imgs = np.stack([read_png(self.layout.image(c, fid)) for c in names])
         if imgs.shape[1:3] != (H, W):
-            raise ValueError(f"{self.layout.image(names[0], fid)}: image size {imgs.shape[2]}x{imgs.shape[1]} "
+            raise InputError(f"{self.layout.image(names[0], fid)}: image size {imgs.shape[2]}x{imgs.shape[1]} "
                              f"differs from the cameras' {W}x{H}")
         out: Dict[str, object] = {"frame_id": fid, "images": torch.from_numpy(imgs).to(self.dtype) / 255.0,
                                   "masks": None, "params": None, "vertices": None}
@@ -127,8 +141,7 @@ class CaptureSequence:
             out["masks"] = torch.from_numpy(m).to(self.dtype).unsqueeze(-1) / 255.0
         ppath = self.layout.params(fid)
         if ppath.exists():
-            with np.load(ppath) as z:
-                d = {k: z[k] for k in z.files}
+            d = read_npz(ppath, "capture pose parameters")
             if "theta" in d:
                 out["params"] = PoseParams.from_numpy_dict(d, self.dtype)
             if "vertices" in d:

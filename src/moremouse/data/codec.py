@@ -12,6 +12,8 @@ from typing import Dict, Tuple
 import numpy as np
 from PIL import Image
 
+from ..errors import InputError
+
 #: field -> (file extension, channels)
 FIELDS: Dict[str, Tuple[str, int]] = {
     "rgb": ("png", 3),
@@ -53,14 +55,23 @@ def encode(field: str, arr: np.ndarray, compress_level: int = 1) -> bytes:
     return buf.getvalue()
 
 
-def decode(field: str, data: bytes) -> np.ndarray:
-    """Member bytes -> (H,W,C) float32 (rgb/mask/embedding in [0,1], normal in [-1,1])."""
+def decode(field: str, data: bytes, source: str = "dense-view member") -> np.ndarray:
+    """Member bytes -> (H,W,C) float32 (rgb/mask/embedding in [0,1], normal in [-1,1]).
+
+    Corrupt bytes raise one :class:`~moremouse.errors.InputError` line naming ``source``."""
     if field not in FIELDS:
         raise ValueError(f"unknown dense-view field {field!r}; known: {', '.join(FIELDS)}")
-    if FIELDS[field][0] == "npy":
-        arr = np.load(io.BytesIO(data), allow_pickle=False).astype(np.float32)
-        return arr if arr.ndim == 3 else arr[..., None]
-    arr = np.asarray(Image.open(io.BytesIO(data)), dtype=np.float32) / 255.0
+    try:
+        if FIELDS[field][0] == "npy":
+            arr = np.load(io.BytesIO(data), allow_pickle=False).astype(np.float32)
+            return arr if arr.ndim == 3 else arr[..., None]
+        with Image.open(io.BytesIO(data)) as im:
+            arr = np.asarray(im, dtype=np.float32) / 255.0
+    except (OSError, ValueError, EOFError, SyntaxError) as exc:  # PIL / numpy decoder errors
+        from ..utils.images import decoder_error
+
+        raise InputError(f"{source}: corrupt {field} data ({decoder_error(exc)}); "
+                         "re-render this shard with moremouse-render") from exc
     if arr.ndim == 2:
         arr = arr[..., None]
     if field == "normal":

@@ -23,6 +23,8 @@ from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 
+from ..errors import InputError, InputNotFoundError
+from ..utils.files import read_json
 from ..utils.paths import atomic_path
 from .codec import FIELDS, decode, encode, member_name
 
@@ -120,13 +122,11 @@ def write_manifest(root: Path, doc: dict) -> Path:
 def read_manifest(root: Path) -> dict:
     path = Path(root) / "manifest.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no dense-view manifest (generate the data with moremouse-render)")
-    try:
-        doc = json.loads(path.read_text())
-    except ValueError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
-    if doc.get("format") != FORMAT:
-        raise ValueError(f"{path}: expected format {FORMAT!r}, got {doc.get('format')!r}")
+        raise InputNotFoundError(f"{path}: no dense-view manifest (generate the data with moremouse-render)")
+    doc = read_json(path, "dense-view manifest")
+    got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+    if got != FORMAT:
+        raise InputError(f"{path}: expected format {FORMAT!r}, got {got!r}")
     return doc
 
 
@@ -147,7 +147,7 @@ class ShardReader:
         for i in shards:
             doc = read_shard_index(self.split_dir, i)
             if doc is None:
-                raise FileNotFoundError(f"{self.split_dir / shard_name(i)}.tar: shard missing or incomplete "
+                raise InputNotFoundError(f"{self.split_dir / shard_name(i)}.tar: shard missing or incomplete "
                                         "(re-run moremouse-render to finish it)")
             for s in doc["scenes"]:
                 self.scenes.append(s)
@@ -173,17 +173,26 @@ class ShardReader:
         try:
             offset, size = self.scenes[i]["members"][member]
         except KeyError:
-            raise ValueError(f"{self.split_dir / tar}: scene {self.scenes[i]['key']} has no member {member!r}") from None
+            raise InputError(f"{self.where(i, member)}: no such member in the shard index") from None
         data = os.pread(fd, size, offset)
         if len(data) != size:
-            raise ValueError(f"{self.split_dir / tar}: truncated member {member!r}")
+            raise InputError(f"{self.where(i, member)}: truncated member (re-render this shard with moremouse-render)")
         return data
+
+    def where(self, i: int, member: str) -> str:
+        """``<shard tar>: scene <key>, member <name>`` for error messages."""
+        key = self.scenes[i]["key"]
+        return f"{self.split_dir / self.tar_of[i]}: scene {key}, member {key}.{member}"
 
     def meta(self, i: int) -> dict:
         if i in self._meta:
             self._meta.move_to_end(i)
             return self._meta[i]
-        m = json.loads(self._read(i, "json"))
+        try:
+            m = json.loads(self._read(i, "json"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise InputError(f"{self.where(i, 'json')}: corrupt scene metadata ({type(exc).__name__}); "
+                             "re-render this shard with moremouse-render") from exc
         self._meta[i] = m
         while len(self._meta) > self.max_meta:
             self._meta.popitem(last=False)
@@ -194,7 +203,8 @@ class ShardReader:
         out = {}
         for f in fields:
             ext = FIELDS[f][0]
-            out[f] = np.stack([decode(f, self._read(i, f"{v:03d}.{f}.{ext}")) for v in views])
+            out[f] = np.stack([decode(f, self._read(i, m), self.where(i, m))
+                               for m in (f"{v:03d}.{f}.{ext}" for v in views)])
         return out
 
     def close(self) -> None:

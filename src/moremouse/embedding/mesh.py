@@ -100,20 +100,72 @@ def split_components(vertices: np.ndarray, faces: np.ndarray) -> List[Component]
 
 
 def load_mesh_file(path) -> Tuple[np.ndarray, np.ndarray]:
-    """Read a triangle mesh: a file trimesh can load (obj, ply, off, stl, ...) or a MAMMAL
-    ``mouse_txt`` folder (``vertices.txt`` + ``faces_vert.txt``). Returns (V,3), (F,3)."""
+    """Read a triangle mesh: an OBJ, a file trimesh can load (ply, off, stl, ...) or a MAMMAL
+    ``mouse_txt`` folder (``vertices.txt`` + ``faces_vert.txt``). Returns (V,3), (F,3).
+
+    Every vertex of the file is kept in the file's order, also vertices no face uses, so the
+    embedding's rows line up with the file's vertices: OBJs go through the project's own reader
+    (polygons fan-triangulated), and trimesh (``process=False``) must return as many vertices as
+    the file declares, else the file is refused with both counts. A bad file is one
+    :class:`~moremouse.errors.InputError` line naming it.
+    """
+    from ..body.mammal_io import load_txt
+    from ..errors import InputError, InputNotFoundError
+    from ..utils.obj import read_obj_mesh
+
     p = Path(path).expanduser()
     if p.is_dir():
         vf, ff = p / "vertices.txt", p / "faces_vert.txt"
         if not (vf.is_file() and ff.is_file()):
-            raise FileNotFoundError(f"{p}: a mesh folder must hold vertices.txt and faces_vert.txt (MAMMAL mouse_txt)")
-        return as_mesh_arrays(np.loadtxt(vf), np.loadtxt(ff, dtype=np.int64))
+            raise InputNotFoundError(f"{p}: a mesh folder must hold vertices.txt and faces_vert.txt (MAMMAL mouse_txt)")
+        v, f = load_txt(vf, (None, 3)), load_txt(ff, (None, 3), np.int64)
+    elif p.suffix.lower() == ".obj":
+        m = read_obj_mesh(p, np.float64, what="mesh file", triangulate=True)
+        v, f = m["vertices"], m["faces"]
+    else:
+        v, f = _trimesh_arrays(p)
+    try:
+        return as_mesh_arrays(v, f)
+    except ValueError as exc:
+        raise InputError(f"{p}: {exc}") from exc
+
+
+def _trimesh_arrays(p: Path) -> Tuple[np.ndarray, np.ndarray]:
+    """(V,3), (F,3) of a mesh file trimesh reads, with every declared vertex kept."""
+    from ..errors import InputError, InputNotFoundError
+
     if not p.is_file():
-        raise FileNotFoundError(f"mesh file {p} not found")
+        raise InputNotFoundError(f"mesh file {p} not found")
     import trimesh
 
-    # process=False keeps the vertex order (so colours map back to the file's vertices).
-    m = trimesh.load(p, force="mesh", process=False)
+    try:  # process=False keeps the vertex order (so colours map back to the file's vertices)
+        m = trimesh.load(p, force="mesh", process=False, maintain_order=True)
+    except Exception as exc:  # trimesh's loaders raise bare ValueError / KeyError / ... ("Not a ply file!")
+        detail = " ".join(str(exc).split())[:120] or type(exc).__name__
+        raise InputError(f"{p}: not a readable mesh file ({type(exc).__name__}: {detail})") from exc
     if not hasattr(m, "faces") or len(m.faces) == 0:
-        raise ValueError(f"{p}: expected a triangle mesh, found no faces")
-    return as_mesh_arrays(m.vertices, m.faces)
+        raise InputError(f"{p}: expected a triangle mesh, found no faces")
+    declared = _declared_vertices(p)
+    if declared is not None and declared != len(m.vertices):
+        raise InputError(f"{p}: the file declares {declared} vertices but the reader kept {len(m.vertices)}; "
+                         "embedding rows would not line up with the file's vertices (convert it to OBJ)")
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def _declared_vertices(p: Path):
+    """The vertex count a PLY / OFF header declares, or None."""
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(4096).decode("latin1").splitlines()
+    except OSError:
+        return None
+    if head and head[0].strip() == "ply":
+        for line in head:
+            parts = line.split()
+            if parts[:2] == ["element", "vertex"] and len(parts) == 3 and parts[2].isdigit():
+                return int(parts[2])
+    if head and head[0].strip().upper().endswith("OFF"):
+        rows = [ln.split() for ln in head[1:] if ln.strip() and not ln.startswith("#")]
+        if rows and rows[0][0].isdigit():
+            return int(rows[0][0])
+    return None

@@ -68,11 +68,11 @@ def resolve_checkpoint(target: str) -> Tuple[Path, Optional[Path]]:
 
 def run_config(run_dir: Optional[Path]):
     """The run's composed config (``config.yaml``, else ``.hydra/config.yaml``), or None."""
-    from omegaconf import OmegaConf
+    from ..utils.files import read_yaml
 
     for cand in ([run_dir / "config.yaml", run_dir / ".hydra" / "config.yaml"] if run_dir else []):
         if cand.is_file():
-            return OmegaConf.load(cand)
+            return read_yaml(cand, "training run config")
     return None
 
 

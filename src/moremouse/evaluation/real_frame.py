@@ -69,14 +69,14 @@ class RealFrameConfig:
 def run_config(ckpt_path: Optional[str]) -> Any:
     """The training run's config beside ``RUN/checkpoints/*.ckpt`` (``RUN/config.yaml`` or
     ``RUN/.hydra/config.yaml``), or None."""
-    from omegaconf import OmegaConf
+    from ..utils.files import read_yaml
 
     if not ckpt_path or Path(ckpt_path).parent.name != "checkpoints":
         return None
     run = Path(ckpt_path).parent.parent
     for cand in (run / "config.yaml", run / ".hydra" / "config.yaml"):
         if cand.is_file():
-            return OmegaConf.load(cand)
+            return read_yaml(cand, "training run config")
     return None
 
 

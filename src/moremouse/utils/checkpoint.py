@@ -29,7 +29,7 @@ def _unsafe_reason(message: str) -> Optional[str]:
     """What ``weights_only=True`` refused, from torch's (many-line) message; None if it was not that."""
     if "Weights only load failed" not in message:
         return None
-    m = re.search(r"Unsupported global: GLOBAL (\S+)", message)
+    m = re.search(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) (\S+)", message)
     if m:
         return f"it needs the Python object {m.group(1)}"
     m = re.search(r"WeightsUnpickler error:\s*(.+)", message, flags=re.S)

@@ -1,13 +1,21 @@
-"""Image helpers shared by previews, captures and validation grids: uint8 conversion, tiling, atomic PNG."""
+"""Image helpers shared by previews, captures and validation grids: uint8 conversion, tiling, atomic
+PNG, and reading images at their full bit depth with one-line errors naming the file."""
 
 from __future__ import annotations
 
+import io
+import logging
 import os
+from pathlib import Path
 from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ..errors import InputError
+from .files import existing_file
 from .paths import atomic_path
+
+log = logging.getLogger(__name__)
 
 ArrayLike = Union[np.ndarray, "torch.Tensor"]  # noqa: F821
 
@@ -68,6 +76,9 @@ def save_png(path: os.PathLike, img: ArrayLike, keep_gray: bool = False, compres
     from PIL import Image
 
     arr = to_uint8(img, rgb=not keep_gray)
+    if arr.size == 0:
+        raise InputError(f"save_png {path}: cannot write an empty image (shape {tuple(arr.shape)}); "
+                         "an image size setting is 0")
     if keep_gray:
         if arr.ndim == 3 and arr.shape[-1] == 1:
             arr = arr[..., 0]
@@ -75,3 +86,98 @@ def save_png(path: os.PathLike, img: ArrayLike, keep_gray: bool = False, compres
             raise ValueError(f"save_png {path}: expected (H,W,3) or (H,W[,1]) image, got {arr.shape}")
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(arr).save(tmp, format="PNG", compress_level=compress_level)
+
+
+# -- reading -----------------------------------------------------------------------------------
+ImageSource = Union[os.PathLike, str, bytes]
+#: ITU-R 601 luma weights (what PIL's RGB -> L conversion uses)
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+def _image_bytes(src: ImageSource, what: str, name: Optional[str]) -> Tuple[bytes, str]:
+    if isinstance(src, (bytes, bytearray, memoryview)):
+        return bytes(src), name or what
+    p = existing_file(src, what)
+    return p.read_bytes(), name or str(p)
+
+
+def _decode_16bit_colour(data: bytes, name: str) -> Optional[np.ndarray]:
+    """A 16-bit RGB(A) PNG at full depth (PIL keeps only 8 bits of colour images), via OpenCV when
+    it is installed; None without it."""
+    try:
+        import cv2
+    except ImportError:
+        log.warning("%s: 16-bit colour image read at 8 bits (install opencv-python-headless for full depth)", name)
+        return None
+    arr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if arr is None or arr.dtype != np.uint16 or arr.ndim != 3:
+        return None
+    arr = arr[..., [2, 1, 0, 3][: arr.shape[-1]]]  # OpenCV's BGR(A) -> RGB(A)
+    return arr.astype(np.float32) / 65535.0
+
+
+def decoder_error(exc: BaseException) -> str:
+    """A short, file-free description of PIL's / numpy's decoding error ``exc``."""
+    from PIL import UnidentifiedImageError
+
+    if isinstance(exc, UnidentifiedImageError):
+        return "unknown or damaged image format"
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
+
+
+def _decode(data: bytes, name: str, what: str) -> np.ndarray:
+    """Image bytes -> float32 (H,W,C) in [0,1], C in 1..4, at the file's bit depth."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            deep = any(str(getattr(t, "args", "")).endswith(";16B") for t in im.tile)
+            if im.mode in ("RGB", "RGBA") and deep:
+                arr = _decode_16bit_colour(data, name)
+                if arr is not None:
+                    return arr
+            if im.mode.startswith("I;16") or im.mode == "I":
+                arr = np.asarray(im).astype(np.float32) / 65535.0
+            elif im.mode == "F":
+                arr = np.asarray(im, dtype=np.float32)
+            else:
+                if im.mode not in ("L", "LA", "RGB", "RGBA"):
+                    im = im.convert("RGBA" if "transparency" in im.info or "A" in im.mode else "RGB")
+                arr = np.asarray(im).astype(np.float32) / 255.0
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:  # PIL's decoder errors
+        raise InputError(f"{name}: not a readable {what} ({decoder_error(exc)})") from exc
+    if arr.size == 0:
+        raise InputError(f"{name}: empty {what} (shape {arr.shape})")
+    return np.clip(arr if arr.ndim == 3 else arr[..., None], 0.0, 1.0)
+
+
+def _channels(arr: np.ndarray, channels: Optional[int]) -> np.ndarray:
+    c = arr.shape[-1]
+    if channels is None or c == channels:
+        return arr
+    if channels == 1:
+        return arr[..., :1] if c <= 2 else (arr[..., :3] @ LUMA)[..., None]
+    if channels == 3:
+        return np.repeat(arr[..., :1], 3, axis=-1) if c <= 2 else arr[..., :3]
+    raise ValueError(f"channels must be 1, 3 or None, got {channels}")
+
+
+def read_image(src: ImageSource, what: str = "image", channels: Optional[int] = 3,
+               name: Optional[str] = None) -> np.ndarray:
+    """An image file (or its bytes) -> float32 (H,W,channels) in [0,1] at its full bit depth.
+
+    16-bit PNGs keep all 16 bits (a 16-bit grey PNG is not clipped to white; 16-bit colour needs
+    OpenCV, else it is read at 8 bits with a warning). ``channels``: 3 (RGB; grey is repeated,
+    alpha dropped), 1 (grey; colour by luma) or None (as stored). ``what`` / ``name`` name the
+    image in errors: a missing, unreadable or empty image is one
+    :class:`~moremouse.errors.InputError` line.
+    """
+    data, label = _image_bytes(src, what, name)
+    return _channels(_decode(data, label, what), channels)
+
+
+def read_image_uint8(src: ImageSource, what: str = "image", channels: Optional[int] = 3,
+                     name: Optional[str] = None) -> np.ndarray:
+    """:func:`read_image` rounded to uint8 (H,W,channels); 8-bit files keep their exact values."""
+    return to_uint8(read_image(src, what, channels, name), rgb=False)
+
