@@ -335,3 +335,20 @@ def test_8bit_image_reads_exactly(tmp_path):
     np.testing.assert_array_equal(read_image_uint8(tmp_path / "a.png"), a)
     np.testing.assert_allclose(read_image(tmp_path / "a.png"), a / 255.0, atol=1e-7)
     assert read_image(tmp_path / "a.png", channels=1).shape == (4, 4, 1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cli", ["moremouse.cli.eval_real", "moremouse.cli.evaluate"])
+def test_cli_prints_one_line_for_a_truncated_checkpoint(tmp_path, good_ckpt, cli):
+    import os
+    import subprocess
+    import sys
+
+    bad = tmp_path / "last.ckpt"
+    bad.write_bytes(good_ckpt.read_bytes()[:1000])
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", cli, f"hydra.run.dir={tmp_path / 'h'}", f"ckpt={bad}",
+                        f"out={tmp_path / 'ev'}"], capture_output=True, text=True, env=env, timeout=600)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr[-3000:]
+    assert lines[0].startswith(f"error: {bad}: not a readable checkpoint, truncated or corrupt"), lines
