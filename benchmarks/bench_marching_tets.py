@@ -15,7 +15,10 @@ refused (not Linux, no permission) it falls back to ``ru_maxrss`` growth, and th
 
 Prints human lines, then one JSON object as the last line.
 
-    python benchmarks/bench_marching_tets.py [--res 32 64 128] [--runs 3] [--device cpu|cuda]
+    python benchmarks/bench_marching_tets.py [--res 32 64 128] [--runs 3] [--device cpu|cuda] [--threads N]
+
+On a shared 2-core box, 2 torch threads under load can be 10-20x slower than 1 (OpenMP spin
+waits); the JSON records the thread count and the 1-minute load average.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import json
+import os
 import resource
 import statistics
 import time
@@ -140,7 +144,10 @@ def main() -> None:
     ap.add_argument("--res", type=int, nargs="+", default=[32, 64, 128])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave torch's default)")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     rows = []
     for res in args.res:
         row = measure(res, args.device, args.runs)
@@ -149,7 +156,7 @@ def main() -> None:
               f"{row['forward_s'] * 1e3:8.1f} ms, +backward {row['forward_backward_s'] * 1e3:8.1f} ms | peak "
               f"+{row['peak_mb_forward']:.0f} / +{row['peak_mb_forward_backward']:.0f} MB", flush=True)
     print(json.dumps(dict(benchmark="marching_tets", device=args.device, threads=torch.get_num_threads(),
-                          runs=args.runs, results=rows)))
+                          runs=args.runs, loadavg_1min=os.getloadavg()[0], results=rows)))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import torch
@@ -93,7 +94,7 @@ def main() -> None:
     print(f"{args.res}³ lattice over [-{RADIUS}, {RADIUS}]³ (fine cell {cell:.4f}), coarse {args.coarse}³, "
           f"{torch.get_num_threads()} threads", flush=True)
     result = dict(benchmark="mesh_extraction", res=args.res, coarse=args.coarse, threads=torch.get_num_threads(),
-                  noise=args.noise, coarse_to_fine=[])
+                  noise=args.noise, loadavg_1min=os.getloadavg()[0], coarse_to_fine=[])
     meshes = []
     for margin in args.margins:
         vc, fc, sc = run(query, args.res, args.coarse, args.chunk, margin)
