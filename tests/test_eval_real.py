@@ -225,7 +225,7 @@ def test_missing_assets_and_checkpoint_errors(tmp_path, monkeypatch):
         load_checkpoint_network(str(tmp_path / "none.ckpt"))
     bad = tmp_path / "bad.ckpt"
     bad.write_bytes(b"not a checkpoint\n" * 10)
-    with pytest.raises(ValueError, match="not a valid moremouse checkpoint") as exc:
+    with pytest.raises(ValueError, match="bad.ckpt: not a readable checkpoint, truncated or corrupt") as exc:
         load_checkpoint_network(str(bad))
     assert "\n" not in str(exc.value)
 

@@ -21,6 +21,8 @@ import logging
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional
 
+from .errors import MoReMouseError
+
 log = logging.getLogger(__name__)
 
 #: Every kind of swappable component. A key is unique within its kind.
@@ -67,8 +69,8 @@ DEFERRED_BUILTINS = {
 ENTRY_POINT_GROUP = "moremouse.plugins"
 
 
-class RegistryError(KeyError):
-    """Unknown kind, unknown key or duplicate key."""
+class RegistryError(MoReMouseError, KeyError):
+    """Unknown kind, unknown key or duplicate key (a user error: one line from the CLIs)."""
 
     def __str__(self) -> str:  # KeyError quotes its message; keep it readable
         return str(self.args[0]) if self.args else ""

@@ -25,16 +25,22 @@ def _first_line(text: str, limit: int = 160) -> str:
     return line if len(line) <= limit else line[:limit - 3] + "..."
 
 
-def _unsafe_reason(message: str) -> Optional[str]:
-    """What ``weights_only=True`` refused, from torch's (many-line) message; None if it was not that."""
+def _unsafe_global(message: str) -> Optional[str]:
+    """The Python object ``weights_only=True`` refused to import, from torch's many-line message."""
     if "Weights only load failed" not in message:
         return None
     m = re.search(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) (\S+)", message)
-    if m:
-        return f"it needs the Python object {m.group(1)}"
-    m = re.search(r"WeightsUnpickler error:\s*(.+)", message, flags=re.S)
-    detail = _first_line(m.group(1)) if m else ""
-    return f"it is not a plain tensor file ({detail})" if detail else "it is not a plain tensor file"
+    return m.group(1) if m else None
+
+
+def _corruption_detail(exc: BaseException) -> str:
+    """A short description of why torch could not read the file (no advice to unpickle it)."""
+    message = str(exc)
+    if "Weights only load failed" in message:  # not a torch file: a pickle opcode the safe loader lacks
+        m = re.search(r"WeightsUnpickler error:\s*(.+)", message, flags=re.S)
+        return f"not a torch file: {_first_line(m.group(1)) if m else 'unreadable pickle stream'}"
+    first = re.split(r"(?<=\.)\s", _first_line(message, 400))[0]  # torch's first sentence, not its advice
+    return f"{type(exc).__name__}: {first[:160] or 'no details'}"
 
 
 def load_torch_file(path: Any, what: str = "checkpoint", map_location: Any = "cpu") -> Any:
@@ -55,13 +61,11 @@ def load_torch_file(path: Any, what: str = "checkpoint", map_location: Any = "cp
     try:
         return torch.load(p, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, EOFError, KeyError, UnpicklingError, ...
-        unsafe = _unsafe_reason(str(exc))
+        unsafe = _unsafe_global(str(exc))
         if unsafe:
-            raise CheckpointError(f"{p}: refusing to load this {what}: {unsafe}; moremouse reads only tensors "
-                                  "and plain containers (weights_only=True)") from exc
-        detail = _first_line(str(exc)) or type(exc).__name__
-        raise CheckpointError(f"{p}: not a readable {what}, truncated or corrupt "
-                              f"({type(exc).__name__}: {detail})") from exc
+            raise CheckpointError(f"{p}: refusing to load this {what}: it needs the Python object {unsafe}; "
+                                  "moremouse reads only tensors and plain containers (weights_only=True)") from exc
+        raise CheckpointError(f"{p}: not a readable {what}, truncated or corrupt ({_corruption_detail(exc)})") from exc
 
 
 def load_training_checkpoint(path: Any, map_location: Any = "cpu") -> Dict[str, Any]:
