@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from ..errors import ConfigError
 from ._hydra import hydra_entry
 
 log = logging.getLogger("moremouse.embed")
@@ -29,7 +30,7 @@ def _mesh_from_cfg(cfg: DictConfig):
         holder = types.SimpleNamespace(rest_vertices=torch.from_numpy(v), faces=torch.from_numpy(f))
         return v, f, BodyModel.mesh_key(holder)
     if cfg.get("body") is None:
-        raise ValueError("no mesh to embed: give body=<key> or mesh=<file>")
+        raise ConfigError("no mesh to embed: give body=<key> or mesh=<file>")
     from ..registry import build_from_cfg
 
     body = build_from_cfg("body", cfg.body)
@@ -41,10 +42,10 @@ def _mesh_from_cfg(cfg: DictConfig):
 def run(cfg: DictConfig) -> dict:
     """Embed the configured mesh, write ``out`` (.npz) and optionally a ``preview`` PNG."""
     if OmegaConf.is_missing(cfg, "out") or not cfg.out:
-        raise ValueError("out=FILE.npz is required (where to write the embedding)")
+        raise ConfigError("out=FILE.npz is required (where to write the embedding)")
     out = Path(str(cfg.out))
     if out.suffix != ".npz":
-        raise ValueError(f"out must be a .npz file, got {out}")
+        raise ConfigError(f"out must be a .npz file, got {out}")
     from ..embedding import cached_embedding
     from ..embedding.preview import save_preview
     from ..utils.paths import atomic_path
