@@ -80,6 +80,14 @@ def test_architecture_mismatch_names_the_first_keys(tmp_path):
     assert "shape mismatches" in msg and "encoder.cls: checkpoint [1, 1, 32] vs model [1, 1, 48]" in msg
 
 
+def test_checkpoint_config_that_does_not_build_is_one_line(tmp_path):
+    path = tmp_path / "future.ckpt"
+    save_checkpoint(path, MODEL, saved_cfg={**MODEL, "future_option": 1})
+    with pytest.raises(CheckpointError, match="its model config does not build here .*future_option") as ei:
+        load_network(str(path))
+    _one_line(ei.value, path)
+
+
 def test_state_dict_missing_and_unexpected_keys():
     net = torch.nn.Linear(2, 2)
     with pytest.raises(CheckpointError, match=r"1 missing keys \(bias\); 1 unexpected keys \(extra\)"):

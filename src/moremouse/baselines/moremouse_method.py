@@ -15,6 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from ..cameras import Cameras
+from ..errors import MoReMouseError
 from ..registry import register
 from ..utils.checkpoint import CheckpointError, load_state_dict_checked, load_training_checkpoint
 from ..utils.config import plain_dict
@@ -100,7 +101,13 @@ def load_network(ckpt_path: str, map_location: str = "cpu") -> nn.Module:
         model_cfg = offline_model_config(model_cfg, state)
     except (ValueError, KeyError, AttributeError) as exc:
         raise CheckpointError(f"{ckpt_path}: cannot read the encoder architecture off its weights ({exc})") from exc
-    net = MoReMouseNet.from_config(model_cfg)
+    try:
+        net = MoReMouseNet.from_config(model_cfg)
+    except (ValueError, TypeError) as exc:  # e.g. a config key this version does not know
+        if isinstance(exc, MoReMouseError):
+            raise
+        raise CheckpointError(f"{ckpt_path}: its model config does not build here "
+                              f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from exc
     load_state_dict_checked(net, state, ckpt_path)
     return net.eval()
 
