@@ -10,6 +10,7 @@ defaults:
   - loss: paper
   - optim: tiny
   - trainer: tiny
+  - stage2: tiny
   - logger: csv
   - experiment: null
 

@@ -54,6 +54,7 @@ class _Grid:
     def __init__(self, resolution: int, bound: float, device, dtype):
         verts, tets = tet_grid(resolution, bound, device=device, dtype=dtype)
         self.verts, self.tets, self.edges = verts, tets, grid_edges(resolution, device)
+        self.resolution = int(resolution)
         self.cell = 2.0 * bound / resolution
         self.boundary = (verts.abs() > bound - 0.5 * self.cell).any(1).nonzero().squeeze(1)
         self.centre = (verts.norm(dim=1) < 1.5 * self.cell).nonzero().squeeze(1)
@@ -104,22 +105,22 @@ class DMTetRenderer(nn.Module):
         return self._grids[key]
 
     # -- geometry -------------------------------------------------------------------------------
-    def grid_values(self, field: nn.Module, triplanes: Tensor, grid: _Grid) -> Tuple[Tensor, Tensor, Tensor]:
-        """Signed values s (B,N) (> 0 inside), deformed vertex positions (B,N,3) and the band mask
-        (B,N) of ``grid``. The whole grid is evaluated without grad; only the band (the vertices
+    def grid_values(self, field: nn.Module, triplanes: Tensor, grid: _Grid):
+        """Signed values s (B,N) (> 0 inside), deformed vertex positions (B,N,3), the band mask
+        (B,N) and per scene the (T_b,4) tets that cross the surface, of ``grid``. The whole grid is evaluated without grad; only the band (the vertices
         of tets that cross the surface, plus the centre and boundary vertices the empty-shape term
         reads) is evaluated again with grad and gets an offset: marching tets and the
         regularisers read no other vertex, so the gradients are those of a full evaluation."""
         b = triplanes.shape[0]
         pts = grid.verts.unsqueeze(0).expand(b, -1, -1)
         with torch.no_grad():
-            s0 = field(triplanes, pts.to(triplanes.dtype), heads=[self.sdf_source])[self.sdf_source][..., 0].float()
-            s0 = s0 + self.sdf_bias
+            s0 = self._coarse_to_fine(field, triplanes, grid)
             occ = (s0[:, grid.tets] > 0).sum(-1)  # (B,T) inside corners per tet
             crossing = (occ > 0) & (occ < 4)
             band = torch.zeros_like(s0, dtype=torch.bool)
+            cross_tets = [grid.tets[crossing[i]] for i in range(b)]
             for i in range(b):
-                band[i, grid.tets[crossing[i]].reshape(-1)] = True
+                band[i, cross_tets[i].reshape(-1)] = True
             band[:, grid.centre] = True
             band[:, grid.boundary] = True
         counts = band.sum(1)
@@ -137,17 +138,57 @@ class DMTetRenderer(nn.Module):
             scale = float(getattr(getattr(field, "field", field), "deformation_scale", 1.0)) or 1.0
             offset = self.deformation_fraction * grid.cell * out["deformation"].float() / scale * valid.unsqueeze(-1)
             verts = verts.scatter_add(1, idx.unsqueeze(-1).expand(-1, -1, 3), offset)
-        return s, verts, band
+        return s, verts, band, cross_tets
+
+    def _query_s(self, field: nn.Module, triplanes: Tensor, pts: Tensor) -> Tensor:
+        """s (B,P) at points (B,P,3)."""
+        return field(triplanes, pts.to(triplanes.dtype), heads=[self.sdf_source])[self.sdf_source][..., 0].float() \
+            + self.sdf_bias
+
+    def _coarse_to_fine(self, field: nn.Module, triplanes: Tensor, grid: _Grid) -> Tensor:
+        """s (B,N) on every grid vertex, without grad: the vertices of every second lattice plane
+        first; then every vertex of the coarse cells whose corners straddle 0 (and their
+        neighbours); elsewhere the trilinear interpolation of the coarse values (same sign)."""
+        b, r = triplanes.shape[0], grid.resolution
+        pts = grid.verts.unsqueeze(0).expand(b, -1, -1)
+        if r % 2 or r < 8:
+            return self._query_s(field, triplanes, pts)
+        n1 = r + 1
+        lat = torch.arange(0, n1, 2, device=pts.device)
+        cidx = (lat[:, None, None] * n1 * n1 + lat[None, :, None] * n1 + lat[None, None, :]).reshape(-1)
+        c = lat.numel()
+        sc = self._query_s(field, triplanes, pts[:, cidx]).view(b, 1, c, c, c)
+        occ = (sc > 0).float()
+        cells = F.max_pool3d(occ, 2, stride=1) > -F.max_pool3d(-occ, 2, stride=1)  # (B,1,c-1,c-1,c-1) straddling
+        cells = F.max_pool3d(cells.float(), 3, stride=1, padding=1) > 0  # + neighbours
+        fine = F.interpolate(cells.float(), scale_factor=2, mode="nearest")  # (B,1,r,r,r) per fine cell
+        fine = F.max_pool3d(F.pad(fine, (1, 1, 1, 1, 1, 1)), 2, stride=1) > 0  # (B,1,n1,n1,n1) vertices
+        s = F.interpolate(sc, size=(n1, n1, n1), mode="trilinear", align_corners=True).view(b, -1)
+        mask = fine.view(b, -1)
+        counts = mask.sum(1)
+        m = int(counts.max())
+        if m:
+            idx = torch.zeros(b, m, dtype=torch.long, device=pts.device)
+            for i in range(b):
+                idx[i, :int(counts[i])] = mask[i].nonzero().squeeze(1)
+            vals = self._query_s(field, triplanes, torch.gather(pts, 1, idx.unsqueeze(-1).expand(-1, -1, 3)))
+            valid = torch.arange(m, device=pts.device)[None] < counts[:, None]
+            s = s.scatter(1, idx, torch.where(valid, vals, torch.gather(s, 1, idx)))
+        return s
 
     def _regularisers(self, s: Tensor, verts: Tensor, band: Tensor, grid: _Grid, faces: List[Tensor],
                       mverts: List[Tensor]) -> Dict[str, Tensor]:
         """Per-scene (B,) regulariser values (see module doc); the offset penalty is averaged over
         the band vertices (the others have none)."""
-        sa, sb = s[:, grid.edges[:, 0]], s[:, grid.edges[:, 1]]
-        cross = (sa > 0) != (sb > 0)
-        bce = (F.binary_cross_entropy_with_logits(sa, (sb > 0).float(), reduction="none")
-               + F.binary_cross_entropy_with_logits(sb, (sa > 0).float(), reduction="none"))
-        sign = (bce * cross).sum(1) / cross.sum(1).clamp_min(1)
+        sign = []
+        for i in range(s.shape[0]):
+            with torch.no_grad():
+                e = grid.edges[(s[i, grid.edges[:, 0]] > 0) != (s[i, grid.edges[:, 1]] > 0)]
+            sa, sb = s[i, e[:, 0]], s[i, e[:, 1]]
+            bce = (F.binary_cross_entropy_with_logits(sa, (sb > 0).float(), reduction="sum")
+                   + F.binary_cross_entropy_with_logits(sb, (sa > 0).float(), reduction="sum"))
+            sign.append(bce / max(e.shape[0], 1))
+        sign = torch.stack(sign)
         offset = (verts - grid.verts.to(verts)) / max(self.deformation_fraction * grid.cell, 1e-12)
         deform = (offset.pow(2).sum(-1) * band).sum(1) / band.sum(1).clamp_min(1)
         normal = torch.stack([_normal_consistency(v, f) for v, f in zip(mverts, faces)])
@@ -162,10 +203,10 @@ class DMTetRenderer(nn.Module):
         """Marching-tets meshes of every batch element: (list of (M,3) verts, list of (F,3) faces,
         s (B,N), deformed grid vertices (B,N,3), band mask (B,N), grid)."""
         grid = self.grid(resolution or self.grid_resolution, triplanes.device, torch.float32)
-        s, verts, band = self.grid_values(field, triplanes, grid)
+        s, verts, band, cross_tets = self.grid_values(field, triplanes, grid)
         mv, mf = [], []
-        for i in range(s.shape[0]):
-            res = marching_tets(verts[i], s[i], grid.tets)
+        for i in range(s.shape[0]):  # only the crossing tets: the others yield no triangle
+            res = marching_tets(verts[i], s[i], cross_tets[i])
             mv.append(res.verts)
             mf.append(res.faces)
         return mv, mf, s, verts, band, grid

@@ -9,6 +9,7 @@ defaults:
   - override /data: paper
   - override /optim: paper
   - override /trainer: ddp
+  - override /stage2: paper
   - override /body: mammal
 experiment_name: paper_full
 trainer:

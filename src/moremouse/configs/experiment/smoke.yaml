@@ -38,3 +38,14 @@ optim:
 eval:
   hull_resolution: 24
   preview_scenes: 1
+stage2:                # a few steps of the explicit-mesh stage on a coarse grid
+  model:
+    renderer:
+      grid_resolution: 16
+      export_resolution: 16
+    render_resolution: 16
+  trainer:
+    max_steps: 2
+    val_check_interval: 2
+  checkpoint:
+    every_n_steps: 2

@@ -1,0 +1,2 @@
+# NeRF stage only (no explicit-mesh stage).
+enabled: false
