@@ -29,8 +29,9 @@ class InputNotFoundError(InputError, FileNotFoundError):
     """A file or folder the user named (or the config implies) does not exist."""
 
 
-class RunDirError(MoReMouseError, FileExistsError):
-    """An output folder cannot be used: another run holds it, or writing would replace results."""
+class RunDirError(MoReMouseError, FileExistsError, ValueError):
+    """An output folder cannot be used: another run holds it, it holds other content or results
+    made with other settings, or writing would replace results."""
 
 
 def one_line(exc: BaseException) -> str:

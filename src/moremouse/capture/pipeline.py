@@ -9,6 +9,7 @@ from typing import Callable, Dict, Optional
 
 import torch
 
+from ..errors import ConfigError
 from ..registry import build_from_cfg
 from .loader import CaptureSequence
 from .preview import write_preview
@@ -26,17 +27,17 @@ def _offset(cfg: dict, cams) -> list:
         return [round(float(x), 3) for x in arena_center(cams)]
     if isinstance(a, (list, tuple)) and len(a) == 3:
         return [float(x) for x in a]
-    raise ValueError(f"arena_center must be 'auto', null or [x, y, z] mm, got {a!r}")
+    raise ConfigError(f"arena_center must be 'auto', null or [x, y, z] mm, got {a!r}")
 
 
 def run_capture(cfg: dict, out: os.PathLike, on_frame: Optional[Callable[[int], None]] = None) -> Dict[str, object]:
     """Render (or resume) a synthetic capture into ``out``; returns stats incl. the folder."""
-    T = int(cfg.get("num_frames", 0))
-    if T <= 0:
-        raise ValueError(f"num_frames must be > 0, got {cfg.get('num_frames')}")
+    T = cfg.get("num_frames", 0)
+    if isinstance(T, bool) or not isinstance(T, int) or T <= 0:
+        raise ConfigError(f"num_frames must be > 0 (an integer), got {cfg.get('num_frames')!r}")
     bg = [float(x) for x in cfg.get("background", [0.86, 0.86, 0.87])]
     if len(bg) != 3 or not all(0.0 <= x <= 1.0 for x in bg):
-        raise ValueError(f"background must be 3 numbers in [0, 1], got {cfg.get('background')}")
+        raise ConfigError(f"background must be 3 numbers in [0, 1], got {cfg.get('background')}")
     ensure_writable_dir(out)  # fail before the expensive set-up
     cams = capture_cameras(cfg.get("calibration"), cfg.get("image_size"), cfg.get("calibration_size"),
                            bool(cfg.get("keep_distortion", True)))

@@ -17,6 +17,8 @@ import numpy as np
 import torch
 
 from ..cameras import Cameras
+from ..errors import ConfigError, RunDirError
+from ..utils.output_folders import canonical, differing_keys, refuse_other_settings
 from .layout import (FORMAT_NAME, FORMAT_VERSION, CaptureLayout, frame_ranges, read_json, touch_marker,
                      write_json, write_npz, write_png)
 
@@ -25,8 +27,7 @@ def _np(x) -> np.ndarray:
     return x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
 
-def _canon(obj) -> str:
-    return json.dumps(obj, sort_keys=True, default=str)
+_canon = canonical
 
 
 def ensure_writable_dir(root: os.PathLike) -> Path:
@@ -38,7 +39,7 @@ def ensure_writable_dir(root: os.PathLike) -> Path:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise ValueError(f"capture output folder {root} is not writable: {exc.strerror or exc}") from exc
+        raise ConfigError(f"capture output folder {root} is not writable: {exc.strerror or exc}") from exc
     return root
 
 
@@ -57,7 +58,7 @@ class CaptureWriter:
     def __init__(self, root: os.PathLike, cameras: Cameras, meta: dict, settings: Optional[dict] = None,
                  masks: bool = True, params: bool = True, mesh: Optional[Dict[str, np.ndarray]] = None) -> None:
         if int(meta.get("num_frames", 0)) <= 0:
-            raise ValueError(f"num_frames must be > 0, got {meta.get('num_frames')}")
+            raise ConfigError(f"num_frames must be > 0, got {meta.get('num_frames')}")
         self.layout = CaptureLayout(ensure_writable_dir(root))
         self.cameras = cameras
         self.cam_names: List[str] = list(cameras.names)
@@ -85,13 +86,10 @@ class CaptureWriter:
     def _check_resume(self) -> None:
         old = read_json(self.layout.capture_json, "capture metadata")
         if old.get("format") != FORMAT_NAME:
-            raise ValueError(f"{self.layout.root} already holds something that is not a moremouse capture "
-                             f"({self.layout.capture_json}); choose an empty output folder")
+            raise RunDirError(f"{self.layout.root} already holds something that is not a moremouse capture "
+                              f"({self.layout.capture_json}); choose an empty output folder")
         keys = ("settings", "cameras", "width", "height", "num_frames", "has_masks", "has_params")
-        diff = [k for k in keys if _canon(old.get(k)) != _canon(self.meta.get(k))]
-        if diff:
-            raise ValueError(f"{self.layout.root} holds a capture made with other settings ({', '.join(diff)} "
-                             f"differ); resume needs the same settings — choose another output folder")
+        refuse_other_settings(self.layout.root, "capture", differing_keys(old, self.meta, keys))
         if not self.layout.cameras_json.exists():
             self.cameras.save(str(self.layout.cameras_json))
 

@@ -16,7 +16,10 @@ from typing import Any, Dict, Optional
 
 from omegaconf import DictConfig
 
+from ..errors import ConfigError, InputNotFoundError
+from ..utils.output_folders import refuse_nonempty
 from ._hydra import hydra_entry
+from ..utils.config_checks import check_config
 
 log = logging.getLogger("moremouse.eval")
 
@@ -36,7 +39,7 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
         if cfg.get("ckpt"):
             specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
         if not specs:
-            raise ValueError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
+            raise ConfigError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
     if context is None:
         context = scene_context(cfg.body, cfg.pose_prior, cfg.data.generation)
     return build(specs, context)
@@ -50,17 +53,19 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     from ..data.shards import read_manifest
     from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
 
+    check_config(cfg, ("data", "eval"))  # types and sizes before any work
+    out = refuse_nonempty(Path(cfg.get("out") or cfg.paths.output_dir), bool(cfg.get("overwrite", False)),
+                          "evaluation output")
     context = None
     if cfg.get("data_root"):
         root = Path(cfg.data_root)
         if not (root / "manifest.json").is_file():
-            raise FileNotFoundError(f"data_root {root} has no manifest.json (not a dense-view dataset)")
+            raise InputNotFoundError(f"data_root {root} has no manifest.json (not a dense-view dataset)")
         manifest = read_manifest(root)  # the scene references render the dataset's own scene
         context = scene_context(manifest["body"], manifest["pose_prior"], manifest["generation"])
     else:
         root, _ = ensure_dataset(cfg.data, cfg.body, cfg.pose_prior, str(cfg.paths.data_dir))
     methods = build_methods(cfg, context=context)
-    out = Path(cfg.get("out") or cfg.paths.output_dir)
     with torch.no_grad():
         results = evaluate_methods(methods, str(root), EvalConfig.from_any(cfg.eval), out_dir=out)
     main = next(iter(methods))

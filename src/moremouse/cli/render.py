@@ -15,6 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from ..errors import ConfigError
 from ._hydra import hydra_entry
 
 log = logging.getLogger("moremouse.render")
@@ -23,7 +24,9 @@ log = logging.getLogger("moremouse.render")
 def render_dataset(cfg: DictConfig) -> dict:
     from ..data.generate import DenseViewGenerator, dataset_root
     from ..utils.config import plain_dict
+    from ..utils.config_checks import check_config
 
+    check_config(cfg, ("data", "render"))
     data = plain_dict(cfg.data)
     body, prior = plain_dict(cfg.body), plain_dict(cfg.pose_prior)
     root = Path(data["root"]) if data.get("root") else dataset_root(str(cfg.paths.data_dir), data["generation"],
@@ -39,7 +42,7 @@ def render_dataset(cfg: DictConfig) -> dict:
                               accelerator=engine.get("accelerator", "auto"), num_nodes=int(engine.get("num_nodes", 1)),
                               progress=bool(cfg.get("progress", True)))
     else:
-        raise ValueError(f"data.engine.name must be 'single' or 'lightning', got {engine['name']!r}")
+        raise ConfigError(f"data.engine.name must be 'single' or 'lightning', got {engine['name']!r}")
     stats["scenes"] = {s: len(v) for s, v in gen.plan.items()}
     return stats
 
@@ -64,3 +67,6 @@ def main_fn(cfg: DictConfig) -> None:
 
 
 main = main_fn
+
+if __name__ == "__main__":
+    main()

@@ -17,6 +17,7 @@ methods:            # label -> {name: <baseline registry key>, ...constructor ar
     num_frames: 64  # training frames averaged (evenly spread); null = all
 data_root: null     # an existing dense-view dataset folder; null = the `data` config (generated if absent)
 out: null           # null = the Hydra run dir
+overwrite: false    # true: write into a non-empty `out` (replacing its results); false refuses it
 eval:
   max_scenes: null
   hull_resolution: 64

@@ -65,6 +65,7 @@ def run_lightning(generator: DenseViewGenerator, shard_range=None, devices: Any 
     # assign over the whole range (not just the pending ids): the split must not depend on when
     # each rank looked at the disk; complete shards are skipped in predict_step
     ids = list(select_range(len(generator.table), shard_range))
+    generator.claim_root()  # refuse a root generated with other settings (every rank: same answer)
     todo = generator.pending(shard_range)
     multi = (devices not in (1, "1")) or num_nodes > 1
     trainer = L.Trainer(devices=devices, accelerator=accelerator, num_nodes=num_nodes,

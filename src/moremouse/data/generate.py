@@ -12,9 +12,14 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 
+from ..errors import RunDirError
 from ..utils.config import plain_dict
+from ..utils.output_folders import claim_settings, differing_keys, read_record, refuse_other_settings
 from .plan import SPLITS, SceneSpec, config_hash, plan_scenes, scene_cameras, select_range, shard_table
 from .shards import FORMAT, read_shard_index, remove_stale_temps, shard_complete, write_manifest, write_shard
+
+#: file in the dataset root recording the settings it is generated with (resumes must match)
+SETTINGS_NAME = "settings.json"
 
 
 def dataset_root(data_dir: str, generation: Dict[str, Any], body: Dict[str, Any], pose_prior: Dict[str, Any]) -> Path:
@@ -53,6 +58,26 @@ class DenseViewGenerator:
     def split_dir(self, split: str) -> Path:
         return self.root / split
 
+    def settings(self) -> Dict[str, Any]:
+        """Everything that determines the dataset's content (recorded in ``settings.json``)."""
+        return {"format": FORMAT, "generation": self.gen, "body": self.body_cfg, "pose_prior": self.prior_cfg}
+
+    def claim_root(self) -> None:
+        """Record the settings in ``root/settings.json`` or, when the root already holds a dataset,
+        refuse other settings (naming the keys): its shards would pass as complete and the manifest
+        would be rewritten with settings its shards were not made with. Folders made before the
+        record existed are compared with their manifest."""
+        if self.root.is_dir() and any(self.root.iterdir()) and not any(
+                (self.root / name).exists() for name in (SETTINGS_NAME, "manifest.json", *SPLITS)):
+            raise RunDirError(f"{self.root} already holds something that is not a dense-view dataset; choose an "
+                              "empty folder for data.root")
+        manifest = self.root / "manifest.json"
+        legacy = None
+        if manifest.is_file() and not (self.root / SETTINGS_NAME).exists():
+            doc = read_record(manifest, "dense-view manifest")
+            legacy = {k: doc.get(k) for k in ("format", "generation", "body", "pose_prior")}
+        claim_settings(self.root / SETTINGS_NAME, self.settings(), "dense-view dataset", self.root, legacy=legacy)
+
     def is_complete(self, gid: int) -> bool:
         split, j, specs = self.table[gid]
         return shard_complete(self.split_dir(split), j, [s.key for s in specs])
@@ -84,6 +109,7 @@ class DenseViewGenerator:
         from tqdm import tqdm
 
         t0 = time.time()
+        self.claim_root()
         todo = self.pending(shard_range)
         n_sel = len(select_range(len(self.table), shard_range))
         scenes = sum(len(self.table[g][2]) for g in todo)
@@ -130,6 +156,16 @@ def build_source(gen: Dict[str, Any], body_cfg: Dict[str, Any], prior_cfg: Dict[
     return source.to(dev) if hasattr(source, "to") else source
 
 
+def check_existing(root: Path, generation: Dict[str, Any], body: Dict[str, Any], pose_prior: Dict[str, Any]) -> None:
+    """Refuse a complete dataset at ``root`` that was made with other settings than the config's
+    (a fixed ``data.root`` would otherwise train or evaluate on other data than configured)."""
+    from .shards import read_manifest
+
+    doc = read_manifest(root)
+    new = {"generation": generation, "body": body, "pose_prior": pose_prior}
+    refuse_other_settings(root, "dense-view dataset", differing_keys(doc, new, new.keys()))
+
+
 def ensure_dataset(data: Any, body: Any, pose_prior: Any, data_dir: Optional[str] = None,
                    progress: bool = True) -> Tuple[Path, Optional[Dict[str, Any]]]:
     """Root of the dataset described by ``data`` (generating it first if incomplete).
@@ -140,6 +176,7 @@ def ensure_dataset(data: Any, body: Any, pose_prior: Any, data_dir: Optional[str
     root = Path(data["root"]) if data.get("root") else dataset_root(data_dir or ".", gen, plain_dict(body),
                                                                     plain_dict(pose_prior))
     if (root / "manifest.json").is_file():
+        check_existing(root, gen, plain_dict(body), plain_dict(pose_prior))
         return root, None
     stats = DenseViewGenerator(gen, body, pose_prior, root).run(progress=progress)
     return root, stats

@@ -15,6 +15,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..cameras import Cameras, orthogonal_eval_rig, sphere_rig
+from ..errors import ConfigError
 
 SPLITS = ("train", "eval")
 
@@ -40,7 +41,7 @@ def even_subset(frames: Sequence[int], max_frames: Optional[int]) -> List[int]:
     if max_frames is None or max_frames >= len(frames):
         return frames
     if max_frames < 1:
-        raise ValueError(f"max_frames must be >= 1, got {max_frames}")
+        raise ConfigError(f"max_frames (data.generation.train / eval) must be >= 1 or null, got {max_frames}")
     idx = np.linspace(0, len(frames) - 1, int(max_frames)).round().astype(int)
     return [frames[i] for i in idx]
 
@@ -59,7 +60,10 @@ def view_set_seed(seed: int, frame: int, set_index: int) -> int:
 
 def plan_scenes(gen: Dict[str, Any]) -> Dict[str, List[SceneSpec]]:
     """{split: [SceneSpec]} from the ``generation`` config."""
-    n = int(gen["num_frames"])
+    n = gen["num_frames"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 3:
+        raise ConfigError(f"data.generation.num_frames must be an integer >= 3 (the first and last thirds of the "
+                          f"pose sequence are the train and eval frames), got {n!r}")
     tr, ev = gen["train"], gen["eval"]
     out: Dict[str, List[SceneSpec]] = {"train": [], "eval": []}
     for f in even_subset(split_frames(n, "train"), tr.get("max_frames")):
@@ -67,6 +71,9 @@ def plan_scenes(gen: Dict[str, Any]) -> Dict[str, List[SceneSpec]]:
             out["train"].append(SceneSpec(f"f{f:06d}s{s}", "train", f, s, view_set_seed(gen["seed"], f, s)))
     for f in even_subset(split_frames(n, "eval"), ev.get("max_frames")):
         out["eval"].append(SceneSpec(f"f{f:06d}e", "eval", f, 0, 0))
+    if not out["train"]:
+        raise ConfigError(f"the dense-view train split has no scenes (data.generation.train.sets_per_frame="
+                          f"{tr.get('sets_per_frame')!r}, max_frames={tr.get('max_frames')!r}): both must be >= 1")
     return out
 
 
@@ -84,7 +91,7 @@ def scene_cameras(gen: Dict[str, Any], spec: SceneSpec) -> Cameras:
 def shard_table(plan: Dict[str, List[SceneSpec]], scenes_per_shard: int) -> List[Tuple[str, int, List[SceneSpec]]]:
     """Global shard list [(split, shard index within split, scenes)]: train first, then eval."""
     if scenes_per_shard < 1:
-        raise ValueError(f"scenes_per_shard must be >= 1, got {scenes_per_shard}")
+        raise ConfigError(f"data.generation.scenes_per_shard must be >= 1, got {scenes_per_shard}")
     table = []
     for split in SPLITS:
         specs = plan[split]
@@ -98,10 +105,10 @@ def select_range(n: int, shard_range: Optional[Sequence[int]]) -> range:
     if shard_range is None:
         return range(n)
     if len(shard_range) != 2:
-        raise ValueError(f"shard_range must be [start, stop), got {list(shard_range)}")
+        raise ConfigError(f"data.shard_range must be [start, stop), got {list(shard_range)}")
     start, stop = shard_range
     start = int(start or 0)
     stop = n if stop is None else min(int(stop), n)
     if start < 0 or start > stop:
-        raise ValueError(f"shard_range [{start}, {stop}) is not a valid range of the {n} shards")
+        raise ConfigError(f"data.shard_range [{start}, {stop}) is not a valid range of the {n} shards")
     return range(start, stop)

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
+from ..errors import ConfigError
 from ..perceptual import lpips_or_reason
 from ..data.targets import resize_targets
 from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
@@ -50,6 +51,11 @@ class EvalConfig:
     # and a shuffled input (:mod:`.controls`) and flag it input-blind when it does not beat them
     controls: bool = True
 
+    def __post_init__(self) -> None:  # zero sizes gave singular matrices deep inside the evaluation
+        from ..utils.config_checks import check_config
+
+        check_config({"eval": dict(self.__dict__)}, ("eval",))
+
     @classmethod
     def from_any(cls, cfg: Any) -> "EvalConfig":
         from ..utils.config import plain_dict
@@ -57,7 +63,7 @@ class EvalConfig:
         d = plain_dict(cfg)
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
-            raise ValueError(f"eval config: unknown keys {sorted(unknown)}; known {sorted(cls.__dataclass_fields__)}")
+            raise ConfigError(f"eval config: unknown keys {sorted(unknown)}; known {sorted(cls.__dataclass_fields__)}")
         return cls(**d)
 
 
@@ -96,6 +102,9 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
                           seed=cfg.seed, input_fraction=cfg.input_fraction,
                           input_size=cfg.input_size)
     n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
+    if n < 1:  # empty tables with exit status 0 would read as a result
+        raise ConfigError(f"nothing to evaluate: eval.max_scenes={cfg.max_scenes!r} and the eval split of {data_root} "
+                          f"has {len(ds)} scene(s); give eval.max_scenes >= 1 (or null for all)")
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)
     if handle is None:
         log.warning("LPIPS not computed: %s", lpips_status)

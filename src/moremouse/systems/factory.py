@@ -11,7 +11,9 @@ import lightning as L
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from omegaconf import DictConfig
 
+from ..errors import ConfigError
 from ..utils.config import plain_dict as _as_dict
+from .callbacks import StopOnNonFinite
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +46,7 @@ def build_loggers(logger_cfg: Any, output_dir: str, resume: bool = False) -> Lis
                 os.environ.setdefault("WANDB_MODE", "offline")
             loggers.append(WandbLogger(save_dir=save_dir, offline=offline, **entry))
         else:
-            raise ValueError(f"unknown logger {kind!r}; known: csv, tensorboard, wandb")
+            raise ConfigError(f"unknown logger {kind!r}; known: csv, tensorboard, wandb")
     return loggers
 
 
@@ -69,6 +71,8 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
                         save_top_k=int(ckpt_cfg.get("keep", -1))),
         LearningRateMonitor(logging_interval="step"),
         SaveLastOnTrainEnd(ckpt_dir),
+        # stops on a NaN / inf loss or weights before that step's checkpoint is written (callbacks.py)
+        StopOnNonFinite(last_ckpt=ckpt_dir / "last.ckpt"),
         *extra_callbacks,
     ]
     if tcfg.get("enable_progress_bar", True):

@@ -1,0 +1,193 @@
+"""Types and sizes of the command-line configs, checked before any work.
+
+``trainer.max_steps=abc`` used to fail in Lightning after the dataset was set up, and zero sizes
+(``model.render_resolution=0``, ``eval.resolution=0``, ``eval.input_fraction=0``) gave singular
+matrices, the first only after training had run. :func:`check_config` checks the values every
+command reads, by key, and raises one :class:`~moremouse.errors.ConfigError` naming the key, what
+it must be and what it got. Keys absent from a config are skipped (each command has its own
+groups); component-specific options are checked by the components themselves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, Iterable, Optional, Tuple
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..errors import ConfigError
+
+_ABSENT = object()
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One config value: its type (``int``, ``number``, ``bool`` or ``size2``: null or [H, W] of
+    integers >= 1), an inclusive ``min`` / ``max``, an exclusive ``above``, whether null is
+    allowed, extra admitted values (``also``), and a hint appended to the message."""
+
+    key: str
+    kind: str = "int"
+    min: Optional[float] = None
+    above: Optional[float] = None
+    max: Optional[float] = None
+    null: bool = False
+    also: Tuple[Any, ...] = ()
+    hint: str = ""
+
+
+_DATA = (
+    Rule("data.generation.num_frames", min=3, hint="the first and last thirds of the pose sequence are the "
+                                                   "train and eval frames"),
+    Rule("data.generation.seed"),
+    Rule("data.generation.resolution", min=1),
+    Rule("data.generation.radius", "number", above=0),
+    Rule("data.generation.fov_deg", "number", above=0, max=179),
+    Rule("data.generation.train.max_frames", min=1, null=True),
+    Rule("data.generation.train.sets_per_frame", min=1),
+    Rule("data.generation.train.views_per_scene", min=2, hint="one input view and at least one target"),
+    Rule("data.generation.eval.max_frames", min=1, null=True),
+    Rule("data.generation.scenes_per_shard", min=1),
+    Rule("data.sample.num_target_views", min=1),
+    Rule("data.sample.input_fraction", "number", above=0, max=1),
+    Rule("data.sample.input_size", "size2", null=True),
+    Rule("data.sample.seed"),
+    Rule("data.loader.batch_size", min=1),
+    Rule("data.loader.num_workers", min=0),
+    Rule("data.loader.val_scenes", min=1),
+)
+
+_EVAL = (
+    Rule("eval.max_scenes", min=1, null=True, hint="null evaluates every held-out frame"),
+    Rule("eval.hull_resolution", min=2),
+    Rule("eval.hull_step", "number", above=0),
+    Rule("eval.input_fraction", "number", above=0, max=1),
+    Rule("eval.input_size", "size2", null=True),
+    Rule("eval.seed"),
+    Rule("eval.preview_scenes", min=0),
+    Rule("eval.resolution", min=1, null=True, hint="null scores at the stored views' size"),
+    Rule("eval.controls", "bool"),
+    Rule("eval.allow_random_lpips_trunk", "bool"),
+)
+
+_TRAIN = (
+    Rule("seed"),
+    Rule("fg_ray_fraction", "number", min=0, max=1),
+    Rule("final_eval", "bool"),
+    Rule("trainer.max_steps", min=1, also=(-1,), hint="-1 = no step limit; 0 would train nothing (to score "
+                                                      "a checkpoint use moremouse-eval)"),
+    Rule("trainer.max_epochs", min=1, null=True, also=(-1,)),
+    Rule("trainer.val_check_interval", "number", above=0, null=True),
+    Rule("trainer.check_val_every_n_epoch", min=1, null=True),
+    Rule("trainer.log_every_n_steps", min=1),
+    Rule("trainer.num_sanity_val_steps", min=-1),
+    Rule("trainer.accumulate_grad_batches", min=1),
+    Rule("trainer.gradient_clip_val", "number", min=0, null=True),
+    Rule("trainer.num_nodes", min=1),
+    Rule("checkpoint.every_n_steps", min=1),
+    Rule("checkpoint.keep", min=-1),
+    Rule("optim.lr", "number", above=0),
+    Rule("optim.weight_decay", "number", min=0),
+    Rule("optim.warmup_steps", min=0),
+    Rule("optim.total_steps", min=1, null=True),
+    Rule("optim.min_lr_ratio", "number", min=0, max=1),
+    Rule("model.render_resolution", min=1),
+    Rule("model.rays_per_view", min=1, null=True),
+    Rule("model.patch_size", min=1, null=True),
+    Rule("model.patch_stride", min=1),
+    Rule("model.renderer.num_samples", min=1),
+)
+
+_RENDER = (Rule("preview_scenes", min=0),)
+
+#: the explicit-mesh stage's blocks (``stage2.model`` ...) are merged over the stage-1 ones: same rules
+_STAGE2 = tuple(Rule(f"stage2.{r.key}", r.kind, r.min, r.above, r.max, r.null, r.also, r.hint)
+                for r in _TRAIN if r.key.split(".")[0] in ("model", "optim", "trainer", "checkpoint"))
+
+#: rule groups by command
+GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER}
+
+_KIND_NAMES = {"int": "an integer", "number": "a number", "bool": "true or false",
+               "size2": "[H, W] (two integers >= 1)"}
+
+
+def _lookup(cfg: Any, key: str) -> Any:
+    if isinstance(cfg, DictConfig):
+        try:
+            return OmegaConf.select(cfg, key, default=_ABSENT, throw_on_missing=True)
+        except Exception as exc:  # missing mandatory value, unresolvable interpolation
+            raise ConfigError(f"{key}: {str(exc).splitlines()[0]}") from exc
+    node = cfg
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return _ABSENT
+        node = node[part]
+    return node
+
+
+def _type_ok(kind: str, v: Any) -> bool:
+    if kind == "bool":
+        return isinstance(v, bool)
+    if isinstance(v, bool):
+        return False
+    if kind == "int":
+        return isinstance(v, int)
+    if kind == "number":
+        return isinstance(v, (int, float)) and math.isfinite(v)
+    if kind == "size2":
+        seq = list(v) if OmegaConf.is_list(v) or isinstance(v, (list, tuple)) else None
+        return seq is not None and len(seq) == 2 and all(isinstance(x, int) and not isinstance(x, bool) and x >= 1
+                                                         for x in seq)
+    raise AssertionError(f"unknown rule kind {kind!r}")
+
+
+def _bounds(rule: Rule) -> str:
+    parts = []
+    if rule.min is not None:
+        parts.append(f">= {rule.min:g}")
+    if rule.above is not None:
+        parts.append(f"> {rule.above:g}")
+    if rule.max is not None:
+        parts.append(f"<= {rule.max:g}")
+    return " and ".join(parts)
+
+
+def _requirement(rule: Rule) -> str:
+    text = _KIND_NAMES[rule.kind]
+    bounds = _bounds(rule) if rule.kind in ("int", "number") else ""
+    if bounds:
+        text += f" {bounds}"
+    extras = [repr(a) for a in rule.also] + (["null"] if rule.null else [])
+    return text + (f" (or {', '.join(extras)})" if extras else "")
+
+
+def _in_bounds(rule: Rule, v: Any) -> bool:
+    return ((rule.min is None or v >= rule.min) and (rule.above is None or v > rule.above)
+            and (rule.max is None or v <= rule.max))
+
+
+def check_value(rule: Rule, value: Any) -> None:
+    """Raise :class:`ConfigError` when ``value`` breaks ``rule``."""
+    if value is None and rule.null:
+        return
+    if value in rule.also and not isinstance(value, bool):
+        return
+    ok = _type_ok(rule.kind, value) and (rule.kind not in ("int", "number") or _in_bounds(rule, value))
+    if not ok:
+        shown = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+        hint = f"; {rule.hint}" if rule.hint else ""
+        raise ConfigError(f"{rule.key} must be {_requirement(rule)}, got {shown!r}{hint}")
+
+
+def check_config(cfg: Any, groups: Iterable[str]) -> None:
+    """Check the values of ``groups`` (keys of :data:`GROUPS`) that ``cfg`` has; the first bad one
+    raises :class:`ConfigError` (``<key> must be <what>, got <value>``)."""
+    for group in groups:
+        for rule in GROUPS[group]:
+            value = _lookup(cfg, rule.key)
+            if value is not _ABSENT:
+                check_value(rule, value)
+
+
+__all__ = ["GROUPS", "Rule", "check_config", "check_value"]
