@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 from typing import Any, Dict, Mapping
 
+from ..errors import ConfigError
 from ..utils.config import plain_dict
 
 
@@ -28,7 +29,7 @@ def build_methods(specs: Mapping[str, Any], context: Mapping[str, Any]) -> Dict[
     for label, spec in specs.items():
         spec = dict(spec or {})
         if "name" not in spec:
-            raise ValueError(f"method {label!r} needs a 'name' (baseline key; known: {', '.join(REGISTRY.keys('baseline'))})")
+            raise ConfigError(f"method {label!r} needs a 'name' (baseline key; known: {', '.join(REGISTRY.keys('baseline'))})")
         params = inspect.signature(REGISTRY.find("baseline", spec["name"])).parameters
         extra = {k: v for k, v in context.items() if k in params and k not in spec}
         methods[label] = build_from_cfg("baseline", spec, **extra)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..errors import ConfigError
 from ..cameras import Cameras
 from ..registry import register
 from ..utils.config import plain_dict
@@ -62,16 +63,16 @@ class MeanTargetBaseline(ReconstructionMethod):
         from ..data.plan import even_subset
 
         if generation is None:
-            raise ValueError("mean_target needs the dataset's generation config (data.generation)")
+            raise ConfigError("mean_target needs the dataset's generation config (data.generation)")
         gen = plain_dict(generation)
         self.frames = even_subset(training_frames(gen), None if num_frames is None else int(num_frames))
         if not self.frames:
-            raise ValueError("mean_target: the generation config plans no training frames")
+            raise ConfigError("mean_target: the generation config plans no training frames")
         if scene_source is None:
             from ..data.generate import build_source
 
             if body is None or pose_prior is None:
-                raise ValueError("mean_target needs the dataset's body and pose_prior configs (or a scene_source)")
+                raise ConfigError("mean_target needs the dataset's body and pose_prior configs (or a scene_source)")
             scene_source = build_source(gen, plain_dict(body), plain_dict(pose_prior), device)
         self.source = scene_source
         self._cache: Dict[bytes, Dict[str, Tensor]] = {}

@@ -20,6 +20,7 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
+from ..errors import InputError
 from ..registry import register
 from ..utils.paths import asset
 from .articulated import ArticulatedBody
@@ -113,7 +114,7 @@ class MammalMouse(ArticulatedBody):
         root = Path(model_dir) if model_dir else asset("mammal_mouse")
         d = load_mammal_dir(root, with_pkl=load_pkl)
         if load_pkl and not np.allclose(np.asarray(d["pkl"]["vertices"]), d["vertices"]):
-            raise ValueError(f"{root / 'mouse.pkl'}: vertices differ from mouse_txt/vertices.txt")
+            raise InputError(f"{root / 'mouse.pkl'}: vertices differ from mouse_txt/vertices.txt")
         verts = d["vertices"] * DM_TO_MM
         faces, uv_faces, uvs, W = d["faces"], d["uv_faces"], d["uvs"], d["weights"]
         kp_v, kp_j = d["keypoints"]
@@ -130,14 +131,14 @@ class MammalMouse(ArticulatedBody):
             uv_id[used_uv] = np.arange(len(used_uv))
             uvs, uv_faces = uvs[used_uv], uv_id[uv_faces]
             if kp_v[:, drop].any():
-                raise ValueError(f"{root}: keypoint regressor uses mouth-interior vertices")
+                raise InputError(f"{root}: keypoint regressor uses mouth-interior vertices")
             verts, W, kp_v = verts[~drop], W[~drop], kp_v[:, ~drop]
             self.dropped_vertices = drop
         # rows sum to 0.996..1.002 in the files; normalise so the rest pose reproduces the mesh exactly
         W = W / W.sum(1, keepdims=True)
         group = np.where(d["bone_mapper"] > 0, d["bone_mapper"] - 1, -1)
         if group.max() >= NUM_LENGTH_GROUPS:
-            raise ValueError(f"{root / 'mouse_txt/bone_length_mapper.txt'}: group ids must be ≤ {NUM_LENGTH_GROUPS}")
+            raise InputError(f"{root / 'mouse_txt/bone_length_mapper.txt'}: group ids must be ≤ {NUM_LENGTH_GROUPS}")
         self._texture_args = (512, 0)
         self._setup(vertices=verts, faces=faces, uvs=uvs, uv_faces=uv_faces, parents=d["parents"],
                     rest_rot=d["rest_rot"], rest_offsets=d["rest_offsets"] * DM_TO_MM, weights=W, bone_group=group,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..errors import ConfigError
 from ..registry import register
 from .base import PoseParams, apply_global
 from .pose_behaviours import BEHAVIOURS, behaviour_deltas, behaviour_weights, body_pitch, joint_limits, smooth_noise
@@ -39,7 +40,7 @@ class SyntheticPosePrior:
 
     def __init__(self, body, seed: int = 0, fps: float = 100.0, arena_mm: float = 400.0):
         if fps <= 0 or arena_mm <= 100:
-            raise ValueError(f"pose prior needs fps > 0 and arena_mm > 100, got fps={fps}, arena_mm={arena_mm}")
+            raise ConfigError(f"pose prior needs fps > 0 and arena_mm > 100, got fps={fps}, arena_mm={arena_mm}")
         if not all(hasattr(body, a) for a in ("joint_groups", "world_transforms", "G_rest_inv", "rest_rot")):
             raise ValueError(f"pose prior needs an ArticulatedBody (joint_groups, world_transforms, rest frames); "
                              f"got {type(body).__name__}")

@@ -13,6 +13,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..registry import register
 from ..utils.paths import atomic_path, cache_dir
 from .articulated import ArticulatedBody, joint_regressor
@@ -86,7 +87,7 @@ class ProceduralMouse(ArticulatedBody):
                  smooth_iters: int = 12, texture_size: int = 512, seed: int = 0, use_cache: bool = True):
         super().__init__()
         if resolution <= 0:
-            raise ValueError(f"procedural body: resolution must be > 0 mm, got {resolution}")
+            raise ConfigError(f"procedural body: resolution must be > 0 mm, got {resolution}")
         voxel = _voxel_for_target(target_vertices) if target_vertices else float(resolution)
         d = load_or_generate(voxel, float(blend_mm), int(smooth_iters), use_cache)
         names, parents, pos, _, group = skeleton()

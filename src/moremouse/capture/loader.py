@@ -12,7 +12,7 @@ import torch
 
 from ..body.base import PoseParams
 from ..cameras import Cameras
-from ..errors import InputError, InputNotFoundError
+from ..errors import ConfigError, InputError, InputNotFoundError
 from .layout import FORMAT_NAME, FORMAT_VERSION, CaptureLayout, read_json, read_png
 
 CameraSel = Optional[Sequence[Union[int, str]]]
@@ -67,7 +67,7 @@ class CaptureSequence:
         else:
             missing = [f for f in frames if f not in done]
             if missing:
-                raise ValueError(f"{self.root}: frames {missing[:10]} are not complete in this capture")
+                raise InputError(f"{self.root}: frames {missing[:10]} are not complete in this capture")
             self.frame_ids = [int(f) for f in frames]
 
     @staticmethod
@@ -78,11 +78,11 @@ class CaptureSequence:
         for s in sel:
             if isinstance(s, str):
                 if s not in names:
-                    raise ValueError(f"unknown camera {s!r}; this capture has {list(names)}")
+                    raise ConfigError(f"unknown camera {s!r}; this capture has {list(names)}")
                 out.append(list(names).index(s))
             else:
                 if not -len(names) <= int(s) < len(names):
-                    raise ValueError(f"camera index {s} out of range for {len(names)} cameras")
+                    raise ConfigError(f"camera index {s} out of range for {len(names)} cameras")
                 out.append(int(s) % len(names))
         return out
 

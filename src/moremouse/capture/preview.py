@@ -7,6 +7,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..errors import InputError
 from ..utils.images import tile_grid
 from .layout import write_png
 from .loader import CaptureSequence
@@ -18,7 +19,7 @@ def contact_sheet(seq: CaptureSequence, num_frames: int = 4, tile_width: int = 1
     The mask outline is not drawn: the sheet shows exactly what the images hold.
     """
     if len(seq) == 0:
-        raise ValueError(f"{seq.root}: no complete frames to preview")
+        raise InputError(f"{seq.root}: no complete frames to preview")
     rows = np.unique(np.linspace(0, len(seq) - 1, min(num_frames, len(seq))).round().astype(int))
     W, H = seq.cameras.width, seq.cameras.height
     tw = min(tile_width, W)

@@ -21,6 +21,7 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
+from ..errors import InputError, RunDirError
 from ..cameras import Cameras, read_dannce_json
 from ..utils.obj import read_obj_mesh
 from ..utils.paths import asset
@@ -54,7 +55,7 @@ def load_frame0_tiles(assets_root: Optional[os.PathLike] = None, num_views: int 
     base = frame0_dir(assets_root) / "frame0_6views_640x569"
     images = np.stack([read_png(base / f"view{k}_orig.png") for k in range(num_views)])
     if images.shape[1:3] != (TILE_SIZE[1], TILE_SIZE[0]):
-        raise ValueError(f"{base}: tiles are {images.shape[2]}x{images.shape[1]}, expected {TILE_SIZE}")
+        raise InputError(f"{base}: tiles are {images.shape[2]}x{images.shape[1]}, expected {TILE_SIZE}")
     return images
 
 
@@ -76,7 +77,7 @@ def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = No
     folder is left as it is). Returns the capture folder."""
     base = frame0_dir(assets_root)
     if Path(base).resolve().parents[2] in [Path(out).resolve(), *Path(out).resolve().parents]:
-        raise ValueError(f"refusing to write the capture {out} inside the asset folder {base.parents[2]}")
+        raise RunDirError(f"refusing to write the capture {out} inside the asset folder {base.parents[2]}")
     cams = frame0_cameras(assets_root)
     mesh = load_frame0_fit(assets_root)
     meta = {

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset, default_collate
 
+from ..errors import ConfigError, InputError
 from ..cameras import Cameras
 from ..registry import register
 from .codec import FIELDS
@@ -52,7 +53,7 @@ class DenseViewDataset(Dataset):
         self.root = Path(root)
         manifest = read_manifest(self.root)
         if split not in manifest["splits"]:
-            raise ValueError(f"{self.root}: split {split!r} not in the manifest ({', '.join(manifest['splits'])})")
+            raise InputError(f"{self.root}: split {split!r} not in the manifest ({', '.join(manifest['splits'])})")
         info = manifest["splits"][split]
         self.reader = ShardReader(self.root / split, [s["index"] for s in info["shards"]])
         self.split, self.num_views = split, int(info["num_views"])
@@ -60,11 +61,11 @@ class DenseViewDataset(Dataset):
         if num_target_views is None:
             num_target_views = self.num_views - 1
         if not 1 <= num_target_views <= self.num_views - 1:
-            raise ValueError(f"num_target_views must be in [1, {self.num_views - 1}] for {self.num_views}-view scenes, "
-                             f"got {num_target_views}")
+            raise ConfigError(f"num_target_views must be in [1, {self.num_views - 1}] for {self.num_views}-view scenes, "
+                              f"got {num_target_views}")
         bad = [f for f in target_fields if f not in FIELDS]
         if bad:
-            raise ValueError(f"unknown target fields {bad}; known: {', '.join(FIELDS)}")
+            raise ConfigError(f"unknown target fields {bad}; known: {', '.join(FIELDS)}")
         self.num_target_views, self.input_fraction = int(num_target_views), float(input_fraction)
         self.input_size = tuple(input_size) if input_size else None
         self.deterministic, self.seed = deterministic, int(seed)

@@ -16,6 +16,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ..errors import InputError
+
 Color = Union[float, Sequence[float], Tensor]
 
 
@@ -34,7 +36,7 @@ def mask_centroid_extent(mask: Tensor, threshold: float = 0.5) -> Tuple[Tensor, 
     fg = m > threshold
     if not bool(fg.flatten(1).any(1).all()):
         empty = (~fg.flatten(1).any(1)).nonzero().flatten().tolist()
-        raise ValueError(f"preprocess_input: mask of image(s) {empty} is empty (no pixel > {threshold}); "
+        raise InputError(f"preprocess_input: mask of image(s) {empty} is empty (no pixel > {threshold}); "
                          "cannot centre an object that is not there")
     ys = torch.arange(h, dtype=torch.float32, device=m.device) + 0.5
     xs = torch.arange(w, dtype=torch.float32, device=m.device) + 0.5

@@ -13,6 +13,7 @@ from typing import Dict, Optional, Sequence, Union
 import torch
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..body.base import BodyModel, PoseParams
 from ..cameras import PAPER_MM_TO_UNIT, Cameras
 from ..registry import register
@@ -25,13 +26,13 @@ def background_color(spec: BackgroundSpec) -> Tensor:
     if isinstance(spec, str):
         table = {"white": 1.0, "black": 0.0}
         if spec not in table:
-            raise ValueError(f"background must be 'white', 'black', a grey level or an RGB triple, got {spec!r}")
+            raise ConfigError(f"background must be 'white', 'black', a grey level or an RGB triple, got {spec!r}")
         spec = table[spec]
     c = torch.as_tensor(spec, dtype=torch.float32).flatten()
     if c.numel() == 1:
         c = c.repeat(3)
     if c.numel() != 3 or bool(((c < 0) | (c > 1)).any()):
-        raise ValueError(f"background colour must be in [0,1] with 1 or 3 values, got {spec!r}")
+        raise ConfigError(f"background colour must be in [0,1] with 1 or 3 values, got {spec!r}")
     return c
 
 
@@ -42,7 +43,7 @@ def centre_vertices(vertices: Tensor, center: str) -> Tensor:
         return vertices
     if center == "centroid":
         return vertices - vertices.mean(0, keepdim=True)
-    raise ValueError(f"center must be 'origin' or 'centroid', got {center!r}")
+    raise ConfigError(f"center must be 'origin' or 'centroid', got {center!r}")
 
 
 @register("scene_source", "mesh_body")

@@ -13,6 +13,7 @@ from typing import Any, Dict, Mapping, Optional, Union
 import numpy as np
 import torch
 
+from ..errors import ConfigError
 from ..registry import build
 from ..utils.paths import atomic_path, cache_dir
 from .colors import embedding_to_colors
@@ -56,7 +57,7 @@ class EmbeddingResult:
 def _loss_cfg(loss: Union[str, Mapping[str, Any]]) -> Dict[str, Any]:
     cfg = {"name": loss} if isinstance(loss, str) else dict(loss)
     if "name" not in cfg:
-        raise ValueError(f"loss config needs a 'name' (an embedding_loss key), got {cfg}")
+        raise ConfigError(f"loss config needs a 'name' (an embedding_loss key), got {cfg}")
     return cfg
 
 

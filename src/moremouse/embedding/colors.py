@@ -14,6 +14,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
+
 
 def principal_coordinates(E: np.ndarray, k: int = 2) -> np.ndarray:
     """(V,D) -> (V,k) coordinates on the top-k principal axes, each sign fixed so its skewness
@@ -38,7 +40,7 @@ def _unit_range(x: np.ndarray, percentile: float) -> np.ndarray:
 def _check_range(name: str, r: Sequence[float]) -> tuple:
     r = tuple(float(x) for x in r)
     if len(r) != 2 or not all(0.0 <= x <= 1.0 for x in r):
-        raise ValueError(f"{name} must be two numbers in [0,1], got {r}")
+        raise ConfigError(f"{name} must be two numbers in [0,1], got {r}")
     return r
 
 
@@ -53,7 +55,7 @@ def embedding_to_colors(E, hue_range=(0.0, 0.8), saturation_range=(0.25, 1.0), p
         (V,3) float32 RGB in [0,1] with max(R,G,B) = 1 (HSV value 1).
     """
     if not 0.0 <= percentile < 50.0:
-        raise ValueError(f"percentile must be in [0, 50), got {percentile}")
+        raise ConfigError(f"percentile must be in [0, 50), got {percentile}")
     (h0, h1), (s0, s1) = _check_range("hue_range", hue_range), _check_range("saturation_range", saturation_range)
     P = principal_coordinates(E, 2)
     hsv = np.stack([h0 + (h1 - h0) * _unit_range(P[:, 0], percentile),

@@ -21,6 +21,7 @@ from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
 from .mesh import Component, as_mesh_arrays, split_components
 
 log = logging.getLogger(__name__)
@@ -110,7 +111,7 @@ def geodesic_matrix(
         G: (V,V) float32, symmetric, zero diagonal, finite (components joined by bridges).
     """
     if method not in METHODS:
-        raise ValueError(f"unknown geodesic method {method!r}; choose one of {', '.join(METHODS)}")
+        raise ConfigError(f"unknown geodesic method {method!r}; choose one of {', '.join(METHODS)}")
     v, f = as_mesh_arrays(vertices, faces)
     comps = components if components is not None else split_components(v, f)
     n = len(v)

@@ -16,6 +16,7 @@ from typing import List, Tuple
 import numpy as np
 import torch
 
+from ..errors import ConfigError
 from ..registry import register
 from .mds import as_tensor32, guttman_step, pair_stats
 
@@ -28,7 +29,7 @@ class FullStress:
 
     def __init__(self, iterations: int = 20, tol: float = 1e-4, block: int = 1024):
         if iterations < 0:
-            raise ValueError(f"iterations must be >= 0, got {iterations}")
+            raise ConfigError(f"iterations must be >= 0, got {iterations}")
         self.iterations, self.tol, self.block = int(iterations), float(tol), int(block)
 
     def refine(self, E, G) -> Tuple[np.ndarray, List[float]]:
@@ -58,7 +59,7 @@ class SampledStress:
     def __init__(self, iterations: int = 1000, pairs: int = 16384, lr: float = 0.01, seed: int = 0,
                  eval_every: int = 500, block: int = 1024):
         if iterations < 0 or pairs < 1:
-            raise ValueError(f"need iterations >= 0 and pairs >= 1, got {iterations}, {pairs}")
+            raise ConfigError(f"need iterations >= 0 and pairs >= 1, got {iterations}, {pairs}")
         self.iterations, self.pairs, self.lr, self.seed = int(iterations), int(pairs), float(lr), int(seed)
         self.eval_every, self.block = max(1, int(eval_every)), int(block)
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..utils.images import save_png, tile_grid
 
 log = logging.getLogger(__name__)
@@ -85,7 +86,7 @@ def save_preview(path, vertices, faces, colors, size: int = 384, renderer: str =
     from ..registry import RegistryError
 
     if renderer not in ("pil", "mesh"):
-        raise ValueError(f"preview renderer must be 'pil' or 'mesh', got {renderer!r}")
+        raise ConfigError(f"preview renderer must be 'pil' or 'mesh', got {renderer!r}")
     path = Path(path)
     img = None
     if renderer == "mesh":

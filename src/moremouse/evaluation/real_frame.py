@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 
 from ..cameras import Cameras
+from ..errors import ConfigError
 from ..data.preprocess import invert_points, preprocess_input, transform_intrinsics
 from ..metrics import mask_iou
 from .real_scene import CANONICAL, RealFrame, load_real_frame
@@ -51,9 +52,9 @@ class RealFrameConfig:
 
     def __post_init__(self) -> None:
         if self.canonical not in CANONICAL:
-            raise ValueError(f"real.canonical must be one of {CANONICAL}, got {self.canonical!r}")
+            raise ConfigError(f"real.canonical must be one of {CANONICAL}, got {self.canonical!r}")
         if not 0 < float(self.render_scale) <= 2:
-            raise ValueError(f"real.render_scale must be in (0, 2], got {self.render_scale}")
+            raise ConfigError(f"real.render_scale must be in (0, 2], got {self.render_scale}")
 
     @classmethod
     def from_any(cls, cfg: Any) -> "RealFrameConfig":
@@ -62,7 +63,7 @@ class RealFrameConfig:
         d = plain_dict(cfg)
         known = {f.name for f in fields(cls)}
         if set(d) - known:
-            raise ValueError(f"real config: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
+            raise ConfigError(f"real config: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
         return cls(**d)
 
 

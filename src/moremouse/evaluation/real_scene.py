@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..errors import ConfigError, InputError, InputNotFoundError, RunDirError
 from ..cameras import PAPER_MM_TO_UNIT, Cameras
 from ..capture.real import FRAME0, MOUSE1, frame0_cameras, load_frame0_fit, load_frame0_tiles, render_fit_masks
 from ..utils.paths import ASSETS_ENV, assets_dir
@@ -35,15 +36,15 @@ def resolve_assets(assets_root: Optional[str] = None) -> Path:
     """The asset folder holding ``real/markerless_mouse_1``; one clear error when anything is missing."""
     root = Path(assets_root) if assets_root else assets_dir()
     if root is None:
-        raise FileNotFoundError(f"real assets not found: looked in ${ASSETS_ENV} (unset or not a folder) and for "
-                                f"shared/assets above {Path.cwd()} and above the source tree (../shared/assets)")
+        raise InputNotFoundError(f"real assets not found: looked in ${ASSETS_ENV} (unset or not a folder) and for "
+                                 f"shared/assets above {Path.cwd()} and above the source tree (../shared/assets)")
     if not root.is_dir():
-        raise FileNotFoundError(f"real assets not found: {root} (assets_dir, default ${ASSETS_ENV}) is not a folder; "
-                                "point it at the folder holding real/ and mammal_mouse/ (../shared/assets)")
+        raise InputNotFoundError(f"real assets not found: {root} (assets_dir, default ${ASSETS_ENV}) is not a folder; "
+                                 "point it at the folder holding real/ and mammal_mouse/ (../shared/assets)")
     missing = [r for r in REQUIRED if not (root / r).exists()]
     if missing:
-        raise FileNotFoundError(f"real frame-0 assets missing under {root}: {', '.join(missing)} "
-                                f"(set ${ASSETS_ENV} to the folder holding real/ and mammal_mouse/)")
+        raise InputNotFoundError(f"real frame-0 assets missing under {root}: {', '.join(missing)} "
+                                 f"(set ${ASSETS_ENV} to the folder holding real/ and mammal_mouse/)")
     return root
 
 
@@ -52,7 +53,7 @@ def refuse_inside_assets(out: Path, assets_root: Optional[str] = None) -> None:
     root = resolve_assets(assets_root).resolve()
     out_r = Path(out).resolve()
     if root == out_r or root in out_r.parents:
-        raise ValueError(f"refusing to write outputs into {out} inside the asset folder {root}")
+        raise RunDirError(f"refusing to write outputs into {out} inside the asset folder {root}")
 
 
 def mammal_parts(num_vertices: int, assets_root: Path) -> Tuple[np.ndarray, np.ndarray]:
@@ -63,10 +64,10 @@ def mammal_parts(num_vertices: int, assets_root: Path) -> Tuple[np.ndarray, np.n
 
     root = Path(assets_root) / "mammal_mouse"
     if not (root / "mouse_txt").is_dir():
-        raise FileNotFoundError(f"MAMMAL model not found at {root} (needed to orient the fit for a world-frame model)")
+        raise InputNotFoundError(f"MAMMAL model not found at {root} (needed to orient the fit for a world-frame model)")
     d = load_mammal_dir(root)
     if len(d["vertices"]) != num_vertices:
-        raise ValueError(f"the fit has {num_vertices} vertices, the MAMMAL model {len(d['vertices'])}: not its topology")
+        raise InputError(f"the fit has {num_vertices} vertices, the MAMMAL model {len(d['vertices'])}: not its topology")
     W, g = d["weights"], mammal_joint_groups(d["joint_names"])
     return W[:, g["tail"]].sum(1) > 0.5, W[:, g["head"] + g["snout"] + g["jaw"] + g["ears"]].sum(1) > 0.5
 
@@ -116,7 +117,7 @@ def canonical_rotation(vertices: np.ndarray, tail: np.ndarray, head: np.ndarray,
         left = _unit(np.cross(upv, a)) if np.linalg.norm(np.cross(upv, a)) > 0.05 else _unit(left - (left @ a) * a)
         M = np.stack([left, -a, np.cross(a, left)])
     else:
-        raise ValueError(f"canonical must be one of {CANONICAL}, got {mode!r}")
+        raise ConfigError(f"canonical must be one of {CANONICAL}, got {mode!r}")
     info = {"mode": mode, "heading_deg": math.degrees(math.atan2(h[1], h[0])),
             "body_pitch_deg": math.degrees(math.asin(float(np.clip(a @ upv, -1, 1)))),
             "floor_axis_sd_ratio": floor_ratio, "body_axis_sd_ratio": axis_ratio,

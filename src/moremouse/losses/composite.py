@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..registry import build
 from ..utils.config import plain_dict
 
@@ -27,23 +28,23 @@ class CompositeLoss(nn.Module):
     def __init__(self, terms: Mapping[str, Mapping[str, Any]]) -> None:
         super().__init__()
         if not terms:
-            raise ValueError("CompositeLoss needs at least one term, e.g. {mse: {weight: 1.0}}")
+            raise ConfigError("CompositeLoss needs at least one term, e.g. {mse: {weight: 1.0}}")
         self.weights: Dict[str, float] = {}
         mods = {}
         for label, spec in terms.items():
             spec = dict(spec or {})
             if "weight" not in spec:
-                raise ValueError(f"loss term {label!r} needs a 'weight' (got keys {sorted(spec)})")
+                raise ConfigError(f"loss term {label!r} needs a 'weight' (got keys {sorted(spec)})")
             weight = float(spec.pop("weight"))
             if weight < 0:
-                raise ValueError(f"loss term {label!r}: weight must be >= 0, got {weight}")
+                raise ConfigError(f"loss term {label!r}: weight must be >= 0, got {weight}")
             if weight == 0:
                 continue
             key = spec.pop("name", label)
             mods[label] = build("loss", key, **spec)
             self.weights[label] = weight
         if not mods:
-            raise ValueError("CompositeLoss: every term has weight 0")
+            raise ConfigError("CompositeLoss: every term has weight 0")
         self.terms = nn.ModuleDict(mods)
 
     @classmethod

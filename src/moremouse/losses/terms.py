@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..registry import register
 
 Batch = Dict[str, Tensor]
@@ -21,7 +22,7 @@ Batch = Dict[str, Tensor]
 
 def _get(d: Batch, key: str, who: str, side: str) -> Tensor:
     if key not in d or d[key] is None:
-        raise ValueError(f"loss {who!r} needs {side}[{key!r}]; {side} has keys {sorted(d)}")
+        raise ConfigError(f"loss {who!r} needs {side}[{key!r}]; {side} has keys {sorted(d)}")
     return d[key]
 
 
@@ -42,7 +43,7 @@ class MSELoss(nn.Module):
     def __init__(self, channels: Sequence[str] = ("rgb", "embedding")) -> None:
         super().__init__()
         if not channels:
-            raise ValueError("loss 'mse': channels must name at least one image key (e.g. [rgb])")
+            raise ConfigError("loss 'mse': channels must name at least one image key (e.g. [rgb])")
         self.channels = list(channels)
 
     def forward(self, pred: Batch, target: Batch) -> Tensor:
@@ -55,8 +56,8 @@ class MSELoss(nn.Module):
             term = F.mse_loss(p, t)
             total = term if total is None else total + term
         if total is None:
-            raise ValueError(f"loss 'mse': none of the channels {self.channels} is present in both pred "
-                             f"({sorted(pred)}) and target ({sorted(target)})")
+            raise ConfigError(f"loss 'mse': none of the channels {self.channels} is present in both pred "
+                              f"({sorted(pred)}) and target ({sorted(target)})")
         return total
 
 
@@ -85,7 +86,7 @@ class DepthLoss(nn.Module):
     def __init__(self, norm: str = "l1", mask_threshold: float = 0.5) -> None:
         super().__init__()
         if norm not in ("l1", "mse"):
-            raise ValueError(f"loss 'depth': norm must be 'l1' or 'mse', got {norm!r}")
+            raise ConfigError(f"loss 'depth': norm must be 'l1' or 'mse', got {norm!r}")
         self.norm, self.mask_threshold = norm, float(mask_threshold)
 
     def forward(self, pred: Batch, target: Batch) -> Tensor:
@@ -108,7 +109,7 @@ class _OpacityTerm(nn.Module):
     def __init__(self, eps: float = 1e-4) -> None:
         super().__init__()
         if not 0 < eps < 0.5:
-            raise ValueError(f"loss {self.key!r}: eps must be in (0, 0.5), got {eps}")
+            raise ConfigError(f"loss {self.key!r}: eps must be in (0, 0.5), got {eps}")
         self.eps = float(eps)
 
 

@@ -33,6 +33,7 @@ from typing import Dict, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
+from ..errors import InputNotFoundError
 from ..utils.checkpoint import CheckpointError, load_torch_file
 
 log = logging.getLogger(__name__)
@@ -45,8 +46,9 @@ STATUS_RANDOM = "random_trunk (not comparable with published LPIPS)"
 RANDOM_TRUNK_SEED = 0
 
 
-class LpipsUnavailable(FileNotFoundError):
-    """The ImageNet AlexNet trunk is not on disk and a random trunk was not explicitly allowed."""
+class LpipsUnavailable(InputNotFoundError):
+    """The ImageNet AlexNet trunk is not on disk and a random trunk was not explicitly allowed
+    (a user error: one line from the CLIs; still a FileNotFoundError)."""
 
 
 @dataclass

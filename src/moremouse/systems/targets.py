@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ..errors import ConfigError
 from ..cameras import Cameras
 from ..data.dataset import cameras_from_sample
 from ..data.targets import TARGET_KEYS, resize_targets  # noqa: F401  (shared with evaluation)
@@ -58,8 +59,8 @@ def sample_patches(b: int, v: int, h: int, w: int, size: int, stride: int = 1,
     """
     extent = (size - 1) * stride + 1
     if size < 1 or stride < 1 or extent > min(h, w):
-        raise ValueError(f"patch {size}x{size} at stride {stride} spans {extent} px, which does not fit "
-                         f"a {h}x{w} target (need 1 <= size, 1 <= stride, (size-1)*stride+1 <= {min(h, w)})")
+        raise ConfigError(f"patch {size}x{size} at stride {stride} spans {extent} px, which does not fit "
+                          f"a {h}x{w} target (need 1 <= size, 1 <= stride, (size-1)*stride+1 <= {min(h, w)})")
     _, centre = sample_pixels(b, v, h, w, 1, generator=generator, device=device, mask=mask, fg_fraction=fg_fraction)
     c = torch.stack([centre[..., 0] % w, centre[..., 0] // w], -1)  # (B,V,2) column, row
     hi = torch.tensor([w - extent, h - extent], device=c.device)

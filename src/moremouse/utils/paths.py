@@ -8,6 +8,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator, Optional
 
+from ..errors import InputNotFoundError
+
 ASSETS_ENV = "MOREMOUSE_ASSETS"
 CACHE_ENV = "MOREMOUSE_CACHE"
 
@@ -32,12 +34,12 @@ def asset(rel: str) -> Path:
     """Path of an asset below :func:`assets_dir`; a clear error when it is not there."""
     root = assets_dir()
     if root is None:
-        raise FileNotFoundError(
+        raise InputNotFoundError(
             f"real assets not found: set ${ASSETS_ENV} to the folder holding mammal_mouse/ and real/ "
             f"(looked for shared/assets above {Path.cwd()})")
     p = root / rel
     if not p.exists():
-        raise FileNotFoundError(f"asset {rel!r} not found under {root}")
+        raise InputNotFoundError(f"asset {rel!r} not found under {root}")
     return p
 
 

@@ -8,6 +8,7 @@ from typing import Dict, Optional
 import torch
 from torch import Tensor
 
+from ...errors import ConfigError
 from .projection import EPS2D
 from .rasterize import composite_background
 
@@ -25,7 +26,7 @@ def rasterize_gsplat(means: Tensor, quats: Tensor, scales: Tensor, opacities: Te
     ``alpha_max`` argument is accepted and ignored); background compositing is done here so that
     the depth channel never sees it."""
     if means.device.type != "cuda":
-        raise ValueError("the gsplat backend needs CUDA tensors; use backend='torch' on CPU")
+        raise ConfigError("the gsplat backend needs CUDA tensors; use backend='torch' on CPU")
     from gsplat import rasterization
 
     C = colors.shape[-1]

@@ -7,6 +7,7 @@ from typing import Dict, Optional, Union
 import torch
 from torch import Tensor, nn
 
+from ...errors import ConfigError
 from ...cameras import Cameras
 from ...registry import register
 from .gsplat_backend import gsplat_available, rasterize_gsplat
@@ -19,11 +20,11 @@ BACKENDS = ("auto", "torch", "gsplat")
 def resolve_backend(backend: str, device: torch.device) -> str:
     """'auto' -> 'gsplat' on CUDA when gsplat is importable, else 'torch'."""
     if backend not in BACKENDS:
-        raise ValueError(f"unknown Gaussian backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        raise ConfigError(f"unknown Gaussian backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if backend == "auto":
         return "gsplat" if device.type == "cuda" and gsplat_available() else "torch"
     if backend == "gsplat" and not gsplat_available():
-        raise ValueError("backend 'gsplat' needs the gsplat package and a CUDA device (pip install gsplat)")
+        raise ConfigError("backend 'gsplat' needs the gsplat package and a CUDA device (pip install gsplat)")
     return backend
 
 
@@ -55,9 +56,9 @@ class GaussianRenderer(nn.Module):
                  max_entries: int = 1 << 22, background: Optional[list] = None) -> None:
         super().__init__()
         if backend not in BACKENDS:
-            raise ValueError(f"unknown Gaussian backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+            raise ConfigError(f"unknown Gaussian backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if tile_size < 1 or not 0 < alpha_max < 1:
-            raise ValueError(f"need tile_size >= 1 and 0 < alpha_max < 1, got {tile_size}, {alpha_max}")
+            raise ConfigError(f"need tile_size >= 1 and 0 < alpha_max < 1, got {tile_size}, {alpha_max}")
         self.backend, self.tile_size, self.alpha_max = backend, int(tile_size), float(alpha_max)
         self.eps2d, self.max_entries = float(eps2d), int(max_entries)
         self.background = None if background is None else torch.as_tensor(background, dtype=torch.float32)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ...errors import ConfigError
 from .project import face_valid, flat_faces
 
 
@@ -92,7 +93,7 @@ def rasterize(xy: Tensor, z: Tensor, faces: Tensor, height: int, width: int, *, 
     n, v = z.shape
     T = int(tile_size)
     if T < 1 or faces_per_chunk < 1:
-        raise ValueError("tile_size and faces_per_chunk must be positive")
+        raise ConfigError("tile_size and faces_per_chunk must be positive")
     dev = xy.device
     gfaces = flat_faces(faces, n, v)  # (G,3)
     xy64 = xy.detach().double().reshape(-1, 2)

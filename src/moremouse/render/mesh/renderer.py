@@ -7,6 +7,7 @@ from typing import Dict, Mapping, Optional, Sequence, Union
 import torch
 from torch import Tensor
 
+from ...errors import ConfigError
 from ...cameras import Cameras
 from ...registry import register
 from .interp import batch_attribute, interpolate, sample_texture, scatter_image, visible_samples
@@ -23,7 +24,7 @@ def _background(bg: Color, c: int, ref: Tensor) -> Tensor:
     if t.numel() == 1:
         t = t.expand(c)
     if t.numel() != c:
-        raise ValueError(f"background must be a scalar or {c} values, got {t.numel()}")
+        raise ConfigError(f"background must be a scalar or {c} values, got {t.numel()}")
     return t
 
 
@@ -45,7 +46,7 @@ class MeshRenderer:
                  background: Color = (0.0, 0.0, 0.0), faces_per_chunk: int = 8192, distort: bool = True,
                  pixel_center: float = 0.5) -> None:
         if soft_sigma <= 0:
-            raise ValueError(f"soft_sigma must be > 0 pixels, got {soft_sigma}")
+            raise ConfigError(f"soft_sigma must be > 0 pixels, got {soft_sigma}")
         self.tile_size, self.soft_sigma, self.soft_silhouette = int(tile_size), float(soft_sigma), bool(soft_silhouette)
         self.background, self.faces_per_chunk = background, int(faces_per_chunk)
         self.distort, self.pixel_center = bool(distort), float(pixel_center)

@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ...errors import ConfigError
 from .interp import perspective_correct, pixel_centers, screen_barycentrics
 
 
@@ -121,7 +122,7 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
             default: finite screen coordinates). Visible faces are always ok.
     """
     if sigma <= 0:
-        raise ValueError(f"soft_sigma must be > 0 pixels, got {sigma}")
+        raise ConfigError(f"soft_sigma must be > 0 pixels, got {sigma}")
     n = gbuf.shape[0]
     r = max(1, math.ceil(3 * sigma))
     hard = gbuf >= 0
