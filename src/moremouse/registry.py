@@ -41,6 +41,7 @@ KINDS = (
     "embedding_loss",  # geodesic embedding objectives
     "metric",  # evaluation metrics
     "baseline",  # reconstruction methods compared in evaluation
+    "segmenter",  # foreground masks of input photos / videos (moremouse-reconstruct)
     "system",  # LightningModules
 )
 
@@ -57,6 +58,7 @@ BUILTIN_PACKAGES = (
     "moremouse.metrics",
     "moremouse.baselines",
     "moremouse.avatar",
+    "moremouse.reconstruct",
 )
 
 #: (kind, key) -> module that registers it; imported on first lookup instead of by ``load`` because

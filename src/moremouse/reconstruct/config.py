@@ -1,0 +1,94 @@
+"""Settings of ``moremouse-reconstruct`` (``configs/reconstruct.yaml``) as dataclasses."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Dict, List, Optional
+
+from ..errors import ConfigError
+from .camera import CameraConfig
+from .mesh import MeshConfig
+from .views import ViewsConfig
+
+
+@dataclass
+class PreprocessConfig:
+    """``preprocess`` node: null = the checkpoint run's data config, else the defaults of
+    :func:`moremouse.evaluation.real_frame.preprocess_settings` (0.75, the encoder's size)."""
+
+    input_fraction: Optional[float] = None
+    input_size: Optional[List[int]] = None
+    mask_input: bool = True  # composite the photo over the training background with the mask
+
+
+@dataclass
+class SegmenterConfig:
+    """``segmenter`` node: the default key for frames without a mask, and the keyword arguments
+    of whichever segmenter runs (``mask=KEY`` or the default)."""
+
+    image: str = "grabcut"  # default for one image or a folder of images
+    video: str = "median_background"  # default for a video (one fixed camera)
+    options: Dict[str, Any] = field(default_factory=dict)
+
+
+def _build(cls, d: Any, where: str):
+    from ..utils.config import plain_dict
+
+    d = plain_dict(d)
+    known = {f.name for f in fields(cls)}
+    if set(d) - known:
+        raise ConfigError(f"{where}: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
+    try:
+        return cls(**d)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+@dataclass
+class ReconstructConfig:
+    """Everything the run needs besides the network (see ``configs/reconstruct.yaml``)."""
+
+    ckpt_path: Optional[str] = None
+    input: Optional[str] = None
+    out: Optional[str] = None
+    mask: Optional[str] = None
+    pattern: Optional[str] = None
+    stride: int = 1
+    max_frames: Optional[int] = None
+    device: str = "cpu"
+    turntable: bool = False
+    progress: bool = True
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    mesh: MeshConfig = field(default_factory=MeshConfig)
+    views: ViewsConfig = field(default_factory=ViewsConfig)
+
+    NODES = {"preprocess": PreprocessConfig, "segmenter": SegmenterConfig, "camera": CameraConfig,
+             "mesh": MeshConfig, "views": ViewsConfig}
+
+    @classmethod
+    def from_any(cls, cfg: Any) -> "ReconstructConfig":
+        """From a DictConfig / dict with the keys of this class (other keys are ignored: the Hydra
+        tree also holds ``paths``, ``hydra`` and ``task_name``)."""
+        from ..utils.config import plain_dict
+
+        d = plain_dict(cfg)
+        top = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in top and k not in cls.NODES}
+        for name, node_cls in cls.NODES.items():
+            kw[name] = _build(node_cls, d.get(name), name)
+        if kw.get("mask") is not None:
+            kw["mask"] = str(kw["mask"])
+        return cls(**kw)
+
+    def output_settings(self) -> Dict[str, Any]:
+        """The settings that change a frame's outputs (the run record compares them on resume):
+        everything but the paths, the frame selection, the device and the progress bar."""
+        d = asdict(self)
+        for k in ("ckpt_path", "input", "out", "pattern", "stride", "max_frames", "device", "progress"):
+            d.pop(k)
+        return d
+
+
+__all__ = ["ReconstructConfig", "PreprocessConfig", "SegmenterConfig"]

@@ -1,0 +1,151 @@
+"""``moremouse-reconstruct``'s run: every frame of the input through :class:`FramePipeline`, resumable,
+failure-isolated, with ``frames.json`` kept current (layout: :mod:`moremouse.reconstruct.runs`).
+
+Exit status (``main``): 0 when at least one frame is reconstructed or already complete, 1 when every
+frame failed, 2 for a user error before any frame ran (bad config, missing checkpoint / input, an
+``out`` that belongs to another run).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+from ..errors import ConfigError, MoReMouseError, RunDirError, one_line
+from .config import ReconstructConfig
+from .inputs import Frame, InputSet
+from .masks import MaskSource
+from .pipeline import EmptyMeshError, FramePipeline, Timer
+from .runs import (FRAME_JSON, RUN_FORMAT, claim_out, finished_record, frame_folder, frames_summary,
+                   network_fingerprint, sweep_partials, write_json)
+
+log = logging.getLogger("moremouse.reconstruct")
+#: keys of run.json that must match for a rerun to resume into the same ``out``
+RECORD_KEYS = ("format", "network", "input", "settings")
+
+
+def _device(name: str) -> str:
+    import torch
+
+    if str(name).startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} but CUDA is not available here; use device=cpu")
+    return str(name)
+
+
+def _refuse_assets(out: Path) -> None:
+    """Outputs never go inside the shared asset folder (its frames may not be redistributed)."""
+    from ..utils.paths import assets_dir
+
+    root = assets_dir()
+    o = out.resolve()
+    if root is not None and (o == root.resolve() or root.resolve() in o.parents):
+        raise RunDirError(f"refusing to write outputs into {out} inside the asset folder {root}")
+
+
+def _network_id(net: Any) -> str:
+    hints = {k: str(getattr(net, k, None)) for k in ("frame", "lift", "input_camera")}
+    r = net.renderer
+    hints["renderer"] = f"{type(r).__name__}:{getattr(r, 'density_bias', None)}:{getattr(r, 'activation_name', None)}"
+    return network_fingerprint(net, hints)
+
+
+class Run:
+    """One invocation: the network, the frames, the masks and the output folder."""
+
+    def __init__(self, cfg: ReconstructConfig, net: Any = None):
+        from ..evaluation.real_frame import RealFrameConfig, load_checkpoint_network, preprocess_settings
+
+        if not cfg.out:
+            raise ConfigError("give out=DIR for the reconstructions")
+        self.cfg, self.out = cfg, Path(cfg.out).expanduser()
+        _refuse_assets(self.out)
+        cfg.device = _device(cfg.device)
+        self.inputs = InputSet(cfg.input, cfg.pattern, cfg.stride, cfg.max_frames)
+        self.net = (net if net is not None else load_checkpoint_network(cfg.ckpt_path)).to(cfg.device).eval()
+        pre = RealFrameConfig(input_fraction=cfg.preprocess.input_fraction, input_size=cfg.preprocess.input_size)
+        self.settings = preprocess_settings(self.net, pre, cfg.ckpt_path)
+        self.masks = MaskSource(cfg.mask, self.inputs, cfg.segmenter)
+        self.pipeline = FramePipeline(self.net, self.settings, cfg)
+        settings = {**cfg.output_settings(), "mask": self.masks.describe(),
+                    "resolved_preprocess": {k: v for k, v in self.settings.items() if k != "sources"}}
+        self.record = {"format": RUN_FORMAT, "network": _network_id(self.net), "input": str(self.inputs.path.resolve()),
+                       "settings": settings, "checkpoint": str(cfg.ckpt_path) if cfg.ckpt_path else None}
+        self.records: List[Dict[str, Any]] = []
+
+    def frame(self, fr: Frame) -> Dict[str, Any]:
+        """Reconstruct (or skip) one frame; never raises for a bad frame."""
+        rec: Dict[str, Any] = {"name": fr.name, "source": fr.source, "index": fr.index}
+        done = finished_record(self.out / fr.name)
+        if done is not None:
+            return {**done, "status": "skipped", "reason": "complete from an earlier run"}
+        timer = Timer(self.cfg.device)
+        try:
+            with timer("read"):
+                rgb, alpha = fr.load()
+            with timer("segment"):
+                mask, mask_src = self.masks.mask_for(fr, rgb, alpha)
+            with frame_folder(self.out, fr.name) as tmp:
+                res = self.pipeline.run(rgb, mask, tmp, timer)
+                rec.update(status="ok", reason=None, image_size=[rgb.shape[1], rgb.shape[0]], mask_source=mask_src,
+                           notes=fr.notes, **res, timings=timer.done())
+                write_json(tmp / FRAME_JSON, rec)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # one bad frame never stops the others
+            expected = isinstance(exc, (MoReMouseError, EmptyMeshError))
+            log.warning("frame %s failed: %s", fr.name, one_line(exc), exc_info=not expected)
+            rec.update(status="failed", reason=f"{type(exc).__name__}: {one_line(exc)}", notes=fr.notes,
+                       timings=timer.done())
+        return rec
+
+    def write_frames_json(self) -> None:
+        write_json(self.out / "frames.json", {"format": RUN_FORMAT, "checkpoint": self.record["checkpoint"],
+                                              "input": self.record["input"], "frames": self.records,
+                                              "summary": frames_summary(self.records)})
+
+    def __call__(self) -> Dict[str, Any]:
+        from tqdm import tqdm
+
+        self.masks.prepare()
+        resumed = claim_out(self.out, self.record, RECORD_KEYS)
+        sweep_partials(self.out)
+        bar = tqdm(total=self.inputs.total, desc="reconstruct", unit="frame", disable=not self.cfg.progress)
+        frames = iter(self.inputs)
+        while True:
+            try:
+                fr = next(frames)
+            except StopIteration:
+                break
+            except MoReMouseError as exc:  # a video that stops decoding part-way
+                self.records.append({"name": "video", "source": str(self.inputs.path), "status": "failed",
+                                     "reason": f"{type(exc).__name__}: {one_line(exc)}"})
+                self.write_frames_json()
+                break
+            self.records.append(self.frame(fr))
+            self.write_frames_json()
+            bar.update(1)
+            bar.set_postfix({s: sum(r["status"] == s for r in self.records) for s in ("ok", "failed", "skipped")})
+        bar.close()
+        if not self.records:
+            raise ConfigError(f"input {self.inputs.path} gave no frames")
+        summary = frames_summary(self.records)
+        summary.update(out=str(self.out), resumed=resumed, exit_code=1 if summary["failed"] == summary["total"] else 0)
+        return summary
+
+
+def run_reconstruction(cfg: ReconstructConfig, net: Any = None) -> Dict[str, Any]:
+    """Run ``cfg`` (with ``net`` instead of loading ``cfg.ckpt_path``); returns the frames summary
+    (counts, failed frames with reasons, ``exit_code``)."""
+    return Run(cfg, net)()
+
+
+def report(summary: Dict[str, Any]) -> str:
+    """The closing lines printed by the CLI."""
+    lines = [f"{summary['ok']} reconstructed, {summary['skipped']} already complete, {summary['failed']} failed "
+             f"of {summary['total']} frames -> {summary['out']}"]
+    lines += [f"  failed {f['name']}: {f['reason']}" for f in summary["failed_frames"]]
+    return "\n".join(lines)
+
+
+__all__ = ["Run", "run_reconstruction", "report", "RECORD_KEYS"]
