@@ -350,8 +350,11 @@ def test_cli_end_to_end_alias_and_errors(ckpt, tmp_path):
     assert "1 reconstructed" in r.stdout and (tmp_path / "o" / "m" / "mesh.glb").is_file()
     r = _cli(tmp_path, f"ckpt_path={ckpt}", f"input={tmp_path / 'm.png'}", f"out={tmp_path / 'o'}")
     assert r.returncode == 0 and "1 already complete" in r.stdout
-    r = _cli(tmp_path, f"ckpt_path={ckpt}", f"input={tmp_path / 'm.png'}", f"out={tmp_path / 'o2'}", "mesh.level=1e6")
+    r = _cli(tmp_path, f"ckpt_path={ckpt}", f"input={tmp_path / 'm.png'}", f"out={tmp_path / 'o2'}", "mesh.level=1e6",
+             "mask=grabcut", "+segmenter.options.box=[30,25,100,75]")
     assert r.returncode == 1 and "every frame failed" in r.stderr and "no surface" in r.stdout
+    run = json.loads((tmp_path / "o2" / "run.json").read_text())
+    assert run["settings"]["mask"]["options"] == {"box": [30, 25, 100, 75]}
     r = _cli(tmp_path, f"ckpt_path={tmp_path / 'missing.ckpt'}", f"input={tmp_path / 'm.png'}")
     assert r.returncode == 2 and "checkpoint not found" in r.stderr
     r = _cli(tmp_path, f"ckpt_path={ckpt}", f"input={tmp_path / 'm.png'}", "mask=nothing_like_this")

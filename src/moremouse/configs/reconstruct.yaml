@@ -20,7 +20,7 @@ progress: true              # tqdm progress bar over frames
 segmenter:
   image: grabcut            # default for one image or a folder (GrabCut seeded by the dark-animal-on-light-floor prior)
   video: median_background  # default for a video (one fixed camera): median background subtraction
-  options: {}               # keyword arguments of the segmenter that runs, e.g. {box: [x0, y0, x1, y1]} for grabcut
+  options: {}               # keyword arguments of the segmenter that runs, e.g. +segmenter.options.box=[x0,y0,x1,y1] for grabcut
 preprocess:
   input_fraction: null      # null = the checkpoint run's data.sample.input_fraction (RUN/config.yaml), else 0.75
   input_size: null          # [H, W]; null = the run's data.sample.input_size, else the encoder's image_size²
