@@ -46,7 +46,8 @@ def test_outputs(smoke_run):
     assert all(isinstance(v, bool) for v in summary["input_blind"].values())
     assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
     views = {r["method"] for r in csv.DictReader(open(run / "eval" / "per_view.csv"))}
-    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "template", "mean_target"}
+    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_nerf", "moremouse_nerf@blank",
+                     "moremouse_nerf@shuffled", "template", "mean_target"}
 
 
 def test_checkpoint_loads_weights_only(smoke_run):
@@ -56,10 +57,35 @@ def test_checkpoint_loads_weights_only(smoke_run):
     assert "moremouse_rng" in ckpt
 
 
+def test_two_stages_write_both_and_resume_stage2(smoke_run, shared_cache):
+    tmp, run = smoke_run
+    s2 = run / "stage2"
+    ckpt = torch.load(s2 / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == 2 and ckpt["hyper_parameters"]["model"]["renderer"]["name"] == "dmtet"
+    overlap = json.loads((s2 / "init_overlap.json").read_text())
+    assert {"iou_nerf_dmtet", "iou_nerf_gt", "iou_dmtet_gt"} <= set(overlap)
+    results = json.loads((run / "eval" / "all_methods.json").read_text())
+    assert {"moremouse", "moremouse_nerf"} <= set(results)
+    assert "DMTet" in results["moremouse"]["label"] and "NeRF" in results["moremouse_nerf"]["label"]
+    stage1 = (run / "checkpoints" / "last.ckpt").stat().st_mtime_ns
+    # stage 2 resumes from its own checkpoint; stage 1 is not trained again
+    _train(tmp, tmp / "ignored", f"ckpt_path={s2 / 'checkpoints' / 'last.ckpt'}", "stage2.trainer.max_steps=4",
+           "final_eval=false", cache=shared_cache)
+    assert torch.load(s2 / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 4
+    assert (run / "checkpoints" / "last.ckpt").stat().st_mtime_ns == stage1
+    # continuing stage 1 under a started stage 2 is refused before any work
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))
+    r = subprocess.run([sys.executable, "-m", "moremouse.cli.train", "experiment=smoke",
+                        f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "trainer.max_steps=5"],
+                       capture_output=True, text=True, env=env, cwd=tmp, timeout=900)
+    assert r.returncode == 2 and "stage2=none" in r.stderr and "Traceback" not in r.stderr
+    assert (run / "checkpoints" / "last.ckpt").stat().st_mtime_ns == stage1
+
+
 def test_resume_continues_same_run(smoke_run, shared_cache):
     tmp, run = smoke_run
     _train(tmp, tmp / "ignored", f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "trainer.max_steps=5",
-           "final_eval=false", cache=shared_cache)
+           "stage2=none", "final_eval=false", cache=shared_cache)
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert ckpt["global_step"] == 5
     # the resumed run logs into the same run folder, next to (not over) the first part's metrics

@@ -45,6 +45,7 @@ def run(cfg: DictConfig) -> dict:
     dm.prepare_data()
     log.info("dense-view dataset ready at %s (%.1f s)", dm.root, time.perf_counter() - t0)
     resume_stage = checkpoint_stage(cfg.get("ckpt_path"))
+    _check_stage_resume(cfg, run_dir, resume_stage)
     timings = {}
     t0 = time.perf_counter()
     system1, trainer = _stage1(cfg, dm, run_dir, skip=resume_stage == 2)
@@ -65,6 +66,18 @@ def run(cfg: DictConfig) -> dict:
         result["eval_s"] = round(time.perf_counter() - t0, 1)
     print(f"run directory: {run_dir}")
     return result
+
+
+def _check_stage_resume(cfg: DictConfig, run_dir, resume_stage: int) -> None:
+    """Refuse, before any training, to continue stage 1 of a run whose stage 2 has started (its
+    stage-2 checkpoints would no longer follow from the stage-1 weights)."""
+    from ..errors import RunDirError
+    from ..systems.stages import STAGE2_DIR, stage2_enabled
+
+    ckpts = run_dir / STAGE2_DIR / "checkpoints"
+    if resume_stage == 1 and stage2_enabled(cfg) and any(ckpts.glob("*.ckpt")):
+        raise RunDirError(f"{run_dir}: stage 2 (DMTet) of this run has started: resume it with "
+                          f"ckpt_path={ckpts / 'last.ckpt'}, or continue stage 1 alone with stage2=none")
 
 
 def _build_system(cfg: DictConfig, out_dir):
@@ -104,10 +117,6 @@ def _stage2(cfg: DictConfig, dm, run_dir, system1, resume: bool):
 
     cfg2 = stage2_config(cfg)
     out_dir = run_dir / STAGE2_DIR
-    existing = any((out_dir / "checkpoints").glob("*.ckpt"))
-    if existing and not resume:
-        raise FileExistsError(f"{out_dir} already holds explicit-mesh (stage-2) checkpoints: resume that stage with "
-                              f"ckpt_path={out_dir / 'checkpoints' / 'last.ckpt'}")
     system2 = _build_system(cfg2, out_dir)
     if not resume:
         init_stage2(system2.net, system1.net)
