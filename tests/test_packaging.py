@@ -17,14 +17,24 @@ def installed(tmp_path_factory):
     return pip_install_target(ROOT, tmp_path_factory.mktemp("wheel_site"), "non-editable pip install")
 
 
-@pytest.mark.parametrize("module", ["train", "capture", "embed", "render", "evaluate", "eval_real"])
+#: console module -> (its task_name, a key only its composed config has)
+MAINS = {"train": ("train", "stage2"), "capture": ("capture", "arena_center"), "embed": ("embed", "geodesic"),
+         "render": ("render", "preview_scenes"), "evaluate": ("eval", "methods"), "eval_real": ("eval_real", "real"),
+         "reconstruct": ("reconstruct", "segmenter")}
+
+
+@pytest.mark.parametrize("module", sorted(MAINS))
 def test_mains_find_configs_outside_repo(installed, tmp_path, module):
     env = dict(os.environ, PYTHONPATH=str(installed))
     code = (f"import sys, moremouse; assert moremouse.__file__.startswith({str(installed)!r}), moremouse.__file__; "
             f"from moremouse.cli.{module} import main; sys.argv = ['x', '--cfg', 'job']; main()")
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "paths:" in r.stdout or "body:" in r.stdout
+    import yaml
+
+    cfg = yaml.safe_load(r.stdout)
+    task, key = MAINS[module]
+    assert cfg["task_name"] == task and key in cfg, sorted(cfg)
 
 
 def test_wheel_contains_experiments(installed):
