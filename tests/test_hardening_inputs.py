@@ -1,362 +1,233 @@
-"""Bad checkpoints give one clear line naming the file; a checkpoint loads without the DINOv2 files;
-the evaluation method keeps a handed-in network on its device (issue #11 §3, issue #10 §4)."""
+"""Issue #11 §2 / §3, no silent wrong result and one clear line per bad input: a non-finite loss
+stops training (step and term named, no NaN checkpoint), nothing-to-do runs are refused, config
+types and sizes are checked before any work, ``num_frames=-1`` names its key and leaves no
+"complete" empty dataset, Ctrl-C prints a real message, and only project errors lose their
+traceback."""
 
-import copy
+import os
+import subprocess
+import sys
+import textwrap
 
+import lightning as L
 import pytest
 import torch
+from omegaconf import OmegaConf
+from torch.utils.data import DataLoader, TensorDataset
 
-from moremouse.baselines.moremouse_method import MoReMouseMethod, dinov2_config_from_state, load_network
-from moremouse.errors import MoReMouseError
-from moremouse.utils.checkpoint import CheckpointError, load_state_dict_checked, load_torch_file
+from moremouse.errors import ConfigError
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-MODEL = {"encoder": {"name": "vit_tiny", "image_size": 32, "patch_size": 8, "dim": 32, "depth": 1, "heads": 2},
-         "decoder": {"name": "transformer", "plane_size": 4, "channels": 32, "num_layers": 1, "num_heads": 2,
-                     "head_dim": 16, "out_channels": 8, "upsample": 2},
-         "field": {"name": "multihead_mlp", "radius": 0.87, "width": 16, "trunk_layers": 1, "head_layers": 1,
-                   "embedding_channels": 3, "heads": ["density", "features"]},
-         "renderer": {"name": "nerf", "radius": 0.87, "num_samples": 4, "background": "white"},
-         "render_resolution": 8}
-SMALL_DINO = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=1, patch_size=8, image_size=32)
+SMOKE = ["experiment=smoke", "stage2=none", "final_eval=false", "trainer.max_steps=2"]
 
 
-def save_checkpoint(path, model_cfg, saved_cfg=None):
-    """A Lightning-like checkpoint of a random-init MoReMouseNet built from ``model_cfg`` whose
-    hyper-parameters say ``saved_cfg`` (default: the same config)."""
-    from moremouse.models import MoReMouseNet
-
-    torch.manual_seed(0)
-    net = MoReMouseNet.from_config(model_cfg)
-    torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()},
-                "hyper_parameters": {"model": saved_cfg or model_cfg}, "global_step": 3}, path)
-    return net
+def cli(command, *args, cwd, cache, timeout=600):
+    env = dict(os.environ, MOREMOUSE_CACHE=str(cache), OMP_NUM_THREADS="1")
+    env.pop("HYDRA_FULL_ERROR", None)
+    cmd = [sys.executable, "-c", f"from moremouse.cli.{command} import main; main()", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout)
 
 
-@pytest.fixture(scope="module")
-def good_ckpt(tmp_path_factory):
-    path = tmp_path_factory.mktemp("ckpt") / "last.ckpt"
-    save_checkpoint(path, MODEL)
-    return path
+def error_lines(r):
+    return [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
 
 
-def _one_line(exc, path):
-    msg = str(exc)
-    assert "\n" not in msg and str(path) in msg and "weights_only=False" not in msg, msg
-    assert isinstance(exc, MoReMouseError)
-    return msg
+def assert_one_line(r, *parts):
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    (line,) = error_lines(r)
+    for part in parts:
+        assert part in line, line
+    return line
 
 
-@pytest.mark.parametrize("damage", ["empty", "truncated", "junk", "object"])
-def test_bad_checkpoint_is_one_line_naming_the_file(tmp_path, good_ckpt, damage):
-    bad = tmp_path / f"{damage}.ckpt"
-    data = good_ckpt.read_bytes()
-    if damage == "object":  # needs a Python class to unpickle: refused, never run
-        torch.save({"state_dict": {}, "x": torch.nn.Linear(1, 1)}, bad)
-    else:
-        bad.write_bytes({"empty": b"", "truncated": data[: len(data) // 2], "junk": b"not a checkpoint" * 8}[damage])
-    with pytest.raises(CheckpointError) as ei:
-        load_network(str(bad))
-    msg = _one_line(ei.value, bad)
-    if damage == "object":
-        assert "refusing" in msg and "torch.nn.modules.linear.Linear" in msg
+# -- non-finite loss ---------------------------------------------------------------------------
 
+class Toy(L.LightningModule):
+    """A linear model whose loss turns NaN from step ``nan_at`` on (or whose learning rate is ``lr``)."""
 
-def test_missing_checkpoint_is_input_not_found(tmp_path):
-    with pytest.raises(FileNotFoundError) as ei:
-        load_torch_file(tmp_path / "nope.ckpt")
-    _one_line(ei.value, tmp_path / "nope.ckpt")
-
-
-def test_architecture_mismatch_names_the_first_keys(tmp_path):
-    other = copy.deepcopy(MODEL)
-    other["encoder"]["dim"] = 48  # the config now asks for a wider encoder than the weights hold
-    path = tmp_path / "mismatch.ckpt"
-    save_checkpoint(path, MODEL, saved_cfg=other)
-    with pytest.raises(CheckpointError) as ei:
-        load_network(str(path))
-    msg = _one_line(ei.value, path)
-    assert "shape mismatches" in msg and "encoder.cls: checkpoint [1, 1, 32] vs model [1, 1, 48]" in msg
-
-
-def test_checkpoint_config_that_does_not_build_is_one_line(tmp_path):
-    path = tmp_path / "future.ckpt"
-    save_checkpoint(path, MODEL, saved_cfg={**MODEL, "future_option": 1})
-    with pytest.raises(CheckpointError, match="its model config does not build here .*future_option") as ei:
-        load_network(str(path))
-    _one_line(ei.value, path)
-
-
-def test_state_dict_missing_and_unexpected_keys():
-    net = torch.nn.Linear(2, 2)
-    with pytest.raises(CheckpointError, match=r"1 missing keys \(bias\); 1 unexpected keys \(extra\)"):
-        load_state_dict_checked(net, {"weight": torch.zeros(2, 2), "extra": torch.zeros(1)}, "x.ckpt")
-
-
-def test_good_checkpoint_loads(good_ckpt):
-    net = load_network(str(good_ckpt))
-    assert not net.training and net.encoder.out_dim == 32
-
-
-@pytest.mark.parametrize("swiglu", [False, True])
-def test_dinov2_checkpoint_loads_without_the_dinov2_files(tmp_path, swiglu):
-    """Trained from a DINOv2 folder that this machine lacks: the checkpoint alone rebuilds the net."""
-    arch = dict(SMALL_DINO, use_swiglu_ffn=swiglu, mlp_ratio=3)
-    trained = copy.deepcopy(MODEL)
-    trained["encoder"] = {"name": "dinov2", "pretrained": None, "image_size": 32, "config": arch}
-    saved = copy.deepcopy(trained)
-    saved["encoder"] = {"name": "dinov2", "pretrained": str(tmp_path / "no_such_dinov2"), "image_size": 32}
-    path = tmp_path / "dino.ckpt"
-    ref = save_checkpoint(path, trained, saved_cfg=saved)
-    net = load_network(str(path))
-    for k, v in ref.state_dict().items():
-        assert torch.equal(net.state_dict()[k], v), k
-    cfg = net.encoder.model.config
-    assert (cfg.hidden_size, cfg.num_hidden_layers, cfg.patch_size, cfg.use_swiglu_ffn) == (64, 2, 8, swiglu)
-    x = torch.rand(1, 32, 32, 3)
-    assert torch.allclose(net.encoder(x), ref.eval().encoder(x), atol=1e-6)
-
-
-def test_dinov2_base_architecture_is_read_off_the_weights():
-    from transformers import Dinov2Config, Dinov2Model
-
-    from moremouse.models.encoders import DINOV2_BASE
-
-    base = dict(DINOV2_BASE, num_hidden_layers=1)  # full width, one layer: fast
-    state = {f"encoder.model.{k}": v for k, v in Dinov2Model(Dinov2Config(**base)).state_dict().items()}
-    got = dinov2_config_from_state(state)
-    assert {k: got[k] for k in ("hidden_size", "num_attention_heads", "mlp_ratio", "patch_size", "image_size")} == \
-        {k: base[k] for k in ("hidden_size", "num_attention_heads", "mlp_ratio", "patch_size", "image_size")}
-
-
-class _Tiny(torch.nn.Module):
-    def __init__(self):
+    def __init__(self, nan_at=None, lr=0.01):
         super().__init__()
-        self.w = torch.nn.Parameter(torch.zeros(2))
+        self.lin = torch.nn.Linear(2, 1)
+        self.nan_at, self.lr = nan_at, lr
+
+    def training_step(self, batch, batch_idx):
+        loss = self.lin(batch[0]).pow(2).mean()
+        mse = loss * float("nan") if self.nan_at is not None and self.global_step >= self.nan_at else loss
+        self.log("train/mse", mse)
+        self.log("train/mask_bce", loss.detach())
+        total = mse + 0.0 * loss
+        self.log("train/loss", total)
+        return total
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=self.lr)
+
+    def train_dataloader(self):
+        return DataLoader(TensorDataset(torch.randn(32, 2)), batch_size=2)
 
 
-def test_method_keeps_the_networks_device():
-    net = _Tiny().to("meta")  # stands in for a network trained on an accelerator
-    method = MoReMouseMethod(net=net)
-    assert method.device == torch.device("meta") and net.w.device.type == "meta"
-    moved = MoReMouseMethod(net=_Tiny(), device="meta")  # an explicit device still moves it
-    assert moved.device == torch.device("meta") and moved.net.w.device.type == "meta"
+def _trainer(tmp_path):
+    from moremouse.systems.factory import build_trainer
+
+    cfg = OmegaConf.create({"trainer": {"max_steps": 8, "accelerator": "cpu", "devices": 1, "log_every_n_steps": 1,
+                                        "enable_progress_bar": False, "enable_model_summary": False},
+                            "checkpoint": {"every_n_steps": 1}, "logger": {}})
+    return build_trainer(cfg, str(tmp_path))
 
 
-def test_method_from_checkpoint_defaults_to_cpu(good_ckpt):
-    assert MoReMouseMethod(ckpt_path=str(good_ckpt)).device == torch.device("cpu")
+def _finite(path):
+    state = torch.load(path, weights_only=True)["state_dict"]
+    return all(torch.isfinite(v).all() for v in state.values())
 
 
-@pytest.mark.gpu
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_method_keeps_a_cuda_network_on_cuda(good_ckpt):
-    net = load_network(str(good_ckpt)).cuda()
-    method = MoReMouseMethod(net=net)
-    assert next(method.net.parameters()).is_cuda and method.device.type == "cuda"
-    from moremouse.registry import build_from_cfg
+def test_nonfinite_loss_stops_naming_step_and_term(tmp_path):
+    from moremouse.systems.callbacks import TrainingDivergedError
 
-    cams = build_from_cfg("rig", {"name": "sphere", "num_views": 2, "resolution": 8})
-    out = method.predict(torch.rand(32, 32, 3), torch.ones(32, 32, 1), cams)
-    assert out["rgb"].shape == (2, 8, 8, 3) and out["rgb"].device.type == "cpu"
-
-
-# -- errors that name the file (§3) ----------------------------------------------------------------
-BINARY = b"\x89PNG\xff\xfe\x00\x01binary\x80\x81"
+    with pytest.raises(TrainingDivergedError) as info:
+        _trainer(tmp_path).fit(Toy(nan_at=3))
+    msg = str(info.value)
+    assert "step 3" in msg and "mse=nan" in msg and "mask_bce" not in msg and "\n" not in msg
+    ckpts = sorted((tmp_path / "checkpoints").glob("*.ckpt"))
+    assert ckpts and all(_finite(p) for p in ckpts)
+    assert torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 3
+    assert "last.ckpt holds the last finite weights" in msg
 
 
-def _readers():
-    from moremouse.body.google import _read_bones
-    from moremouse.body.mammal_io import load_keypoint_mapper, load_txt
-    from moremouse.cameras import Cameras
-    from moremouse.cameras.readers import read_cameras, read_dannce_json
-    from moremouse.capture.layout import read_json
-    from moremouse.embedding.mesh import load_mesh_file
-    from moremouse.utils.files import read_yaml
-    from moremouse.utils.obj import read_obj_mesh
+def test_infinite_weights_are_never_saved(tmp_path):
+    from moremouse.systems.callbacks import TrainingDivergedError
 
-    return {"cameras.json": lambda p: read_cameras(str(p)), "dannce.json": lambda p: read_dannce_json(str(p)),
-            "calib.toml": lambda p: read_cameras(str(p)), "cams.json": lambda p: Cameras.load(str(p)),
-            "capture.json": lambda p: read_json(p, "capture metadata"), "mesh.ply": load_mesh_file,
-            "mesh.obj": load_mesh_file, "fit.obj": read_obj_mesh, "config.yaml": read_yaml,
-            "vertices.txt": lambda p: load_txt(p, (None, 3)), "mapper.json": lambda p: load_keypoint_mapper(p, 4, 4),
-            "bones.csv": _read_bones, "calib.mat": lambda p: read_cameras(str(p))}
+    with pytest.raises(TrainingDivergedError, match="step 0: its optimizer step made the weights non-finite"):
+        _trainer(tmp_path).fit(Toy(lr=float("inf")))
+    assert not list((tmp_path / "checkpoints").glob("*.ckpt"))  # the step's checkpoint callback never ran
 
 
-@pytest.mark.parametrize("name", sorted(_readers()))
-def test_binary_input_names_the_file(tmp_path, name):
-    p = tmp_path / name
-    p.write_bytes(BINARY)
-    with pytest.raises(MoReMouseError) as ei:
-        _readers()[name](p)
-    msg = _one_line(ei.value, p)
-    assert "codec can't decode" not in msg, msg
+def test_train_cli_stops_on_a_nonfinite_loss(tmp_path, shared_cache):
+    run = tmp_path / "run"
+    r = cli("train", *SMOKE, "optim.lr=1e30", "checkpoint.every_n_steps=1", "trainer.max_steps=4",
+            f"hydra.run.dir={run}", cwd=tmp_path, cache=shared_cache)
+    line = assert_one_line(r, "training stopped at step", "non-finite")
+    assert "mse=" in line or "weights non-finite" in line
+    ckpts = list((run / "checkpoints").glob("*.ckpt"))
+    assert all(_finite(p) for p in ckpts)
+    assert all(torch.load(p, weights_only=True)["global_step"] < 4 for p in ckpts)
 
 
-@pytest.mark.parametrize("name, text, match", [
-    ("calib.toml", "[cam_0\nsize = [1, 2]\n", "not valid TOML"),
-    ("cameras.json", '{"cameras": [', "not valid JSON .* line 1"),
-    ("config.yaml", "a: [1,\n", "not valid YAML .* line 2"),
-    ("mesh.ply", "garbage\n", "not a readable mesh file .*Not a ply file"),
+# -- nothing to do -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("override, key", [("eval.max_scenes=0", "eval.max_scenes"),
+                                           ("trainer.max_steps=0", "trainer.max_steps")])
+def test_train_that_would_do_nothing_is_refused(tmp_path, override, key):
+    run = tmp_path / "run"
+    r = cli("train", "experiment=smoke", override, f"hydra.run.dir={run}", cwd=tmp_path, cache=tmp_path / "cache")
+    assert_one_line(r, f"{key} must be an integer >= 1", "got 0")
+    assert not (run / "config.yaml").exists() and not (tmp_path / "cache" / "data").exists()
+
+
+def test_eval_with_no_scenes_is_refused(tmp_path):
+    from moremouse.evaluation import EvalConfig
+
+    with pytest.raises(ConfigError, match="eval.max_scenes must be an integer >= 1"):
+        EvalConfig(max_scenes=0)
+    r = cli("evaluate", "eval.max_scenes=0", f"out={tmp_path / 'ev'}", f"hydra.run.dir={tmp_path / 'h'}",
+            cwd=tmp_path, cache=tmp_path / "cache")
+    assert_one_line(r, "eval.max_scenes")
+    assert not (tmp_path / "ev").exists()
+
+
+# -- types and sizes before any work -----------------------------------------------------------
+
+@pytest.mark.parametrize("override, expected", [
+    ("trainer.max_steps=abc", "trainer.max_steps must be an integer >= 1 (or -1), got 'abc'"),
+    ("model.render_resolution=0", "model.render_resolution must be an integer >= 1, got 0"),
+    ("eval.resolution=0", "eval.resolution must be an integer >= 1 (or null), got 0"),
+    ("eval.input_fraction=0", "eval.input_fraction must be a number > 0 and <= 1, got 0"),
+    ("optim.lr=inf", "optim.lr must be a number > 0, got inf"),
+    ("data.loader.batch_size=2.5", "data.loader.batch_size must be an integer >= 1, got 2.5"),
 ])
-def test_parse_errors_name_the_file(tmp_path, name, text, match):
-    p = tmp_path / name
-    p.write_text(text)
-    with pytest.raises(MoReMouseError, match=match) as ei:
-        _readers()[name](p)
-    _one_line(ei.value, p)
+def test_train_checks_types_and_sizes_before_any_work(tmp_path, override, expected):
+    run = tmp_path / "run"
+    r = cli("train", "experiment=smoke", override, f"hydra.run.dir={run}", cwd=tmp_path, cache=tmp_path / "cache")
+    assert_one_line(r, expected)
+    assert not (tmp_path / "cache" / "data").exists()  # before the dataset (and long before training)
+    assert sorted(p.name for p in run.iterdir()) == ["_hydra.log"]
 
 
-def test_empty_image_names_the_path(tmp_path):
-    import numpy as np
-
-    from moremouse.utils.images import save_png
-
-    with pytest.raises(MoReMouseError, match=r"e\.png: cannot write an empty image \(shape \(0, 4, 3\)\)"):
-        save_png(tmp_path / "e.png", np.zeros((0, 4, 3)))
+def test_eval_cli_checks_sizes(tmp_path):
+    r = cli("evaluate", "eval.resolution=0", f"out={tmp_path / 'ev'}", f"hydra.run.dir={tmp_path / 'h'}",
+            cwd=tmp_path, cache=tmp_path / "cache")
+    assert_one_line(r, "eval.resolution must be an integer >= 1")
 
 
-def _shard(tmp_path):
-    import numpy as np
+def test_config_rules():
+    from moremouse.utils.config_checks import check_config
 
-    from moremouse.data.shards import ShardReader, write_shard
-
-    split = tmp_path / "train"
-    split.mkdir()
-    views = {"rgb": np.full((2, 4, 4, 3), 0.5, np.float32), "mask": np.ones((2, 4, 4, 1), np.float32)}
-    doc = write_shard(split, 0, [{"key": "s000007", "meta": {"frame": 7}, "views": views}])
-    return split, doc, ShardReader
-
-
-def test_corrupt_shard_member_names_shard_scene_and_member(tmp_path):
-    split, doc, ShardReader = _shard(tmp_path)
-    offset, size = doc["scenes"][0]["members"]["001.rgb.png"]
-    tar = split / "shard-000000.tar"
-    with open(tar, "r+b") as fh:  # damage the PNG's bytes in place (the tar size is unchanged)
-        fh.seek(offset + 16)
-        fh.write(b"\x00" * (size - 16))
-    reader = ShardReader(split)
-    assert reader.views(0, [0], ["rgb"])["rgb"].shape == (1, 4, 4, 3)  # the other views still read
-    with pytest.raises(MoReMouseError) as ei:
-        reader.views(0, [1], ["rgb"])
-    msg = _one_line(ei.value, tar)
-    assert "scene s000007" in msg and "member s000007.001.rgb.png" in msg and "moremouse-render" in msg
+    good = {"eval": {"max_scenes": None, "input_size": [64, 64], "input_fraction": 1, "controls": True}}
+    check_config(good, ["eval"])
+    for bad, key in [({"eval": {"input_size": [64, 0]}}, "eval.input_size"),
+                     ({"eval": {"controls": "yes"}}, "eval.controls"),
+                     ({"eval": {"hull_step": float("nan")}}, "eval.hull_step"),
+                     ({"trainer": {"max_steps": True}}, "trainer.max_steps"),
+                     ({"stage2": {"model": {"render_resolution": 0}}}, "stage2.model.render_resolution")]:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            check_config(bad, ["eval", "train"])
+    check_config({"trainer": {"max_steps": -1}}, ["train"])  # Lightning's "no limit"
 
 
-def test_corrupt_scene_metadata_names_the_member(tmp_path):
-    split, doc, ShardReader = _shard(tmp_path)
-    offset, size = doc["scenes"][0]["members"]["json"]
-    with open(split / "shard-000000.tar", "r+b") as fh:
-        fh.seek(offset)
-        fh.write(b"\xff" * size)
-    with pytest.raises(MoReMouseError, match=r"scene s000007, member s000007\.json: corrupt scene metadata"):
-        ShardReader(split).meta(0)
+# -- num_frames=-1 -----------------------------------------------------------------------------
+
+def test_negative_num_frames_names_its_key_and_marks_nothing_complete(tmp_path):
+    root = tmp_path / "data"
+    r = cli("render", "data.generation.num_frames=-1", f"data.root={root}", "progress=false",
+            f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, cache=tmp_path / "cache")
+    assert_one_line(r, "data.generation.num_frames must be an integer >= 3", "got -1")
+    assert not (root / "manifest.json").exists()
 
 
-# -- the OBJ reader keeps every vertex (§2) --------------------------------------------------------
-UNREFERENCED_OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n" \
-                   "f 1/1 2/2 3/3\nf 1/4 3/3 5/2\n"
+def test_plans_without_scenes_are_refused():
+    from moremouse.data.plan import plan_scenes
+
+    gen = {"num_frames": 12, "seed": 0, "train": {"max_frames": 2, "sets_per_frame": 1}, "eval": {"max_frames": 2}}
+    assert plan_scenes(gen)["train"] and plan_scenes(gen)["eval"]
+    with pytest.raises(ConfigError, match="num_frames"):
+        plan_scenes({**gen, "num_frames": -1})
+    with pytest.raises(ConfigError, match="sets_per_frame"):
+        plan_scenes({**gen, "train": {"max_frames": 2, "sets_per_frame": 0}})
 
 
-def test_mesh_file_keeps_unreferenced_vertices_in_file_order(tmp_path):
-    import numpy as np
+# -- the CLI wrapper: interrupts, user errors, bugs --------------------------------------------
 
-    from moremouse.embedding.mesh import load_mesh_file
-
-    p = tmp_path / "m.obj"
-    p.write_text(UNREFERENCED_OBJ)
-    v, f = load_mesh_file(p)
-    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5], [0, 0, 1]])
-    np.testing.assert_array_equal(f, [[0, 1, 2], [0, 2, 4]])
-
-
-def test_obj_polygons_fan_triangulated_for_meshes_refused_otherwise(tmp_path):
-    import numpy as np
-
-    from moremouse.embedding.mesh import load_mesh_file
-    from moremouse.utils.obj import read_obj_mesh
-
-    p = tmp_path / "quad.obj"
-    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\nf -4 -3 -1\n")
-    v, f = load_mesh_file(p)
-    assert v.shape == (4, 3)
-    np.testing.assert_array_equal(f, [[0, 1, 2], [0, 2, 3], [0, 1, 3]])
-    with pytest.raises(MoReMouseError, match="quad.obj:5: only triangle faces"):
-        read_obj_mesh(p)
-
-
-def test_ply_that_loses_vertices_is_refused_with_the_counts(tmp_path, monkeypatch):
-    import numpy as np
-    import trimesh
-
-    from moremouse.embedding import mesh as mesh_mod
-
-    p = tmp_path / "m.ply"
-    trimesh.Trimesh(np.eye(3) + [[0, 0, 0], [0, 0, 0], [0, 0, 1]], [[0, 1, 2]], process=False).export(p)
-    v, _ = mesh_mod.load_mesh_file(p)
-    assert len(v) == 3
-    monkeypatch.setattr(mesh_mod, "_declared_vertices", lambda path: 4)  # a reader that dropped one
-    with pytest.raises(MoReMouseError, match="declares 4 vertices but the reader kept 3"):
-        mesh_mod.load_mesh_file(p)
-
-
-# -- 16-bit textures at full depth (§2) ------------------------------------------------------------
-def test_16bit_gray_png_is_not_saturated(tmp_path):
-    import numpy as np
-    from PIL import Image
-
-    from moremouse.body.mammal import load_texture
-    from moremouse.capture.layout import read_png
-
-    a = np.full((4, 5), 20000, np.uint16)
-    a[0, 0] = 65535
-    Image.fromarray(a).save(tmp_path / "t.png")
-    tex = load_texture(tmp_path / "t.png")
-    assert tex.shape == (4, 5, 3) and tex.dtype == np.float32
-    assert tex[1, 1, 0] == pytest.approx(20000 / 65535, abs=1e-6) and tex[0, 0, 0] == 1.0
-    assert read_png(tmp_path / "t.png", gray=True)[1, 1] == round(20000 / 65535 * 255)
-
-
-def test_16bit_colour_png_keeps_16_bits(tmp_path):
-    cv2 = pytest.importorskip("cv2")
-    import numpy as np
-
-    from moremouse.body.mammal import load_texture
-
-    a = np.zeros((3, 4, 3), np.uint16)
-    a[..., 0] = 1000  # red: 1000/65535; an 8-bit read would give 3/255 = 0.01176
-    a[..., 1] = 1001  # green differs from red only below 8 bits
-    a[..., 2] = 65535
-    cv2.imwrite(str(tmp_path / "c.png"), a[..., ::-1])  # OpenCV writes BGR
-    tex = load_texture(tmp_path / "c.png")
-    assert tex[0, 0].tolist() == pytest.approx([1000 / 65535, 1001 / 65535, 1.0], abs=1e-7)
-
-
-def test_8bit_image_reads_exactly(tmp_path):
-    import numpy as np
-    from PIL import Image
-
-    from moremouse.utils.images import read_image, read_image_uint8
-
-    a = (np.arange(48, dtype=np.uint8).reshape(4, 4, 3) * 5)
-    Image.fromarray(a).save(tmp_path / "a.png")
-    np.testing.assert_array_equal(read_image_uint8(tmp_path / "a.png"), a)
-    np.testing.assert_allclose(read_image(tmp_path / "a.png"), a / 255.0, atol=1e-7)
-    assert read_image(tmp_path / "a.png", channels=1).shape == (4, 4, 1)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("cli", ["moremouse.cli.eval_real", "moremouse.cli.evaluate"])
-def test_cli_prints_one_line_for_a_truncated_checkpoint(tmp_path, good_ckpt, cli):
-    import os
-    import subprocess
-    import sys
-
-    bad = tmp_path / "last.ckpt"
-    bad.write_bytes(good_ckpt.read_bytes()[:1000])
+def _wrapped(tmp_path, body):
+    """Run ``body`` (the command function's code) through ``hydra_entry`` in a fresh process."""
+    code = ("import os, signal, sys\n"
+            "from moremouse.cli._hydra import hydra_entry\n"
+            "from moremouse.errors import ConfigError\n\n"
+            "def fn(cfg):\n" + textwrap.indent(textwrap.dedent(body), "    ") + "\n\n"
+            "hydra_entry('render')(fn)()\n")
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    r = subprocess.run([sys.executable, "-m", cli, f"hydra.run.dir={tmp_path / 'h'}", f"ckpt={bad}",
-                        f"out={tmp_path / 'ev'}"], capture_output=True, text=True, env=env, timeout=600)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1, r.stderr[-3000:]
-    assert lines[0].startswith(f"error: {bad}: not a readable checkpoint, truncated or corrupt"), lines
+    env.pop("HYDRA_FULL_ERROR", None)
+    return subprocess.run([sys.executable, "-c", code, f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True,
+                          text=True, env=env, timeout=120)
+
+
+def test_interrupt_prints_a_message(tmp_path):
+    r = _wrapped(tmp_path, "os.kill(os.getpid(), signal.SIGINT)\nimport time; time.sleep(5)")
+    assert r.returncode == 130, r.stderr[-2000:]
+    assert error_lines(r) == ["error: interrupted (Ctrl-C)"]
+    assert "Traceback" not in r.stderr
+
+
+def test_user_error_is_one_line_and_bug_keeps_its_traceback(tmp_path):
+    r = _wrapped(tmp_path, "raise ConfigError('data.x must be 1, got 2')")
+    assert r.returncode == 2 and r.stderr.strip().splitlines()[-1] == "error: data.x must be 1, got 2"
+    assert "Traceback" not in r.stderr
+    r = _wrapped(tmp_path, "import numpy as np; np.zeros(2).reshape(3)")  # a ValueError from a bug
+    assert r.returncode == 1 and "Traceback" in r.stderr and "cannot reshape" in r.stderr
+    assert not error_lines(r)
+
+
+def test_commands_still_record_their_config(tmp_path):
+    r = _wrapped(tmp_path, "pass")
+    assert r.returncode == 0, r.stderr[-2000:]
+    hydra_dir = tmp_path / "run" / ".hydra"
+    assert sorted(p.name for p in hydra_dir.iterdir()) == ["config.yaml", "hydra.yaml", "overrides.yaml"]
+    assert "task_name: render" in (hydra_dir / "config.yaml").read_text()

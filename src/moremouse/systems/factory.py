@@ -69,7 +69,6 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
         ModelCheckpoint(dirpath=str(ckpt_dir), filename="step{step:07d}", auto_insert_metric_name=False,
                         every_n_train_steps=int(ckpt_cfg.get("every_n_steps", 500)), save_last=True,
                         save_top_k=int(ckpt_cfg.get("keep", -1))),
-        LearningRateMonitor(logging_interval="step"),
         SaveLastOnTrainEnd(ckpt_dir),
         # stops on a NaN / inf loss or weights before that step's checkpoint is written (callbacks.py)
         StopOnNonFinite(last_ckpt=ckpt_dir / "last.ckpt"),
@@ -80,4 +79,6 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
     else:
         tcfg.pop("progress_refresh_rate", None)
     loggers = build_loggers(cfg.get("logger"), output_dir, resume=bool(cfg.get("ckpt_path")))
+    if loggers:  # Lightning refuses a learning-rate monitor without a logger (logger=none)
+        callbacks.append(LearningRateMonitor(logging_interval="step"))
     return L.Trainer(default_root_dir=output_dir, logger=loggers or False, callbacks=callbacks, **tcfg)
