@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import lightning as L
 import pytest
@@ -231,3 +232,20 @@ def test_commands_still_record_their_config(tmp_path):
     hydra_dir = tmp_path / "run" / ".hydra"
     assert sorted(p.name for p in hydra_dir.iterdir()) == ["config.yaml", "hydra.yaml", "overrides.yaml"]
     assert "task_name: render" in (hydra_dir / "config.yaml").read_text()
+
+
+EXPERIMENTS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "configs" / "experiment").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("config, overrides, groups", [
+    *[("train", [f"experiment={e}"], ("train", "data", "eval")) for e in EXPERIMENTS],
+    ("eval", [], ("data", "eval")), ("render", [], ("data", "render")), ("render", ["data=paper"], ("data", "render")),
+])
+def test_shipped_configs_pass_the_checks(config, overrides, groups):
+    from hydra import compose, initialize_config_module
+
+    from moremouse.utils.config_checks import check_config
+
+    with initialize_config_module(config_module="moremouse.configs", version_base="1.3"):
+        cfg = compose(config_name=config, overrides=overrides)
+    check_config(cfg, groups)
