@@ -224,6 +224,19 @@ def test_render_and_capture_share_the_settings_check(tmp_path):
     assert writer.refuse_other_settings is refuse_other_settings  # capture refuses through the same helper
 
 
+def test_a_fixed_data_root_with_other_settings_is_refused(tmp_path):
+    from moremouse.data.generate import ensure_dataset
+    from moremouse.data.shards import FORMAT, write_manifest
+
+    gen = {"num_frames": 12, "resolution": 32}
+    write_manifest(tmp_path, {"format": FORMAT, "generation": gen, "body": {"name": "procedural"},
+                              "pose_prior": {"name": "synthetic"}, "splits": {}})
+    body, prior = {"name": "procedural"}, {"name": "synthetic"}
+    assert ensure_dataset({"root": str(tmp_path), "generation": gen}, body, prior) == (tmp_path, None)
+    with pytest.raises(RunDirError, match=r"other settings \(generation differ\)"):
+        ensure_dataset({"root": str(tmp_path), "generation": {**gen, "resolution": 64}}, body, prior)
+
+
 def test_render_refuses_a_folder_that_is_not_a_dataset(tmp_path):
     root = tmp_path / "home"
     root.mkdir()
