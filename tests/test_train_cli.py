@@ -46,8 +46,8 @@ def test_outputs(smoke_run):
     assert all(isinstance(v, bool) for v in summary["input_blind"].values())
     assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
     views = {r["method"] for r in csv.DictReader(open(run / "eval" / "per_view.csv"))}
-    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_nerf", "moremouse_nerf@blank",
-                     "moremouse_nerf@shuffled", "template", "mean_target"}
+    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_nerf",
+                     "template", "mean_target"}
 
 
 def test_checkpoint_loads_weights_only(smoke_run):

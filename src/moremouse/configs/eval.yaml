@@ -32,3 +32,4 @@ eval:
   controls: true           # input controls: score every method that reads its image also with a blank (white)
                            # input and with the same view of another held-out frame (shuffled); flag it
                            # input-blind when no real-minus-control PSNR / IoU / LPIPS interval clears zero
+  control_methods: null     # methods that get the controls; null = every method that reads its image

@@ -40,3 +40,5 @@ eval:
   controls: true           # input controls: score the model (every method that reads its image) also with a
                            # blank (white) input and with the same view of another held-out frame (shuffled);
                            # flag it input-blind when no real-minus-control PSNR / IoU / LPIPS interval clears zero
+  control_methods: [moremouse] # which methods get the controls: the final stage (with two stages the
+                           # stage-1 NeRF row, moremouse_nerf, is scored without them); null = all

@@ -10,7 +10,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import torch
 from torch import Tensor
@@ -50,6 +50,8 @@ class EvalConfig:
     # input controls: also score every method that reads its image (``uses_image``) with a blank
     # and a shuffled input (:mod:`.controls`) and flag it input-blind when it does not beat them
     controls: bool = True
+    # methods that get the controls (None = every method that reads its image)
+    control_methods: Optional[List[str]] = None
 
     def __post_init__(self) -> None:  # zero sizes gave singular matrices deep inside the evaluation
         from ..utils.config_checks import check_config
@@ -108,7 +110,8 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)
     if handle is None:
         log.warning("LPIPS not computed: %s", lpips_status)
-    controlled = [name for name, m in methods.items() if cfg.controls and uses_image(m)]
+    controlled = [name for name, m in methods.items() if cfg.controls and uses_image(m)
+                  and (cfg.control_methods is None or name in cfg.control_methods)]
     if controlled and n < 2:
         log.warning("input controls: %d evaluated scene(s); the shuffled control is the scene's own input", n)
     runs = [(name, None) for name in methods] + [(name, c) for name in controlled for c in CONTROLS]
