@@ -11,6 +11,7 @@ from typing import Dict
 
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..registry import register
 
 KEYS = ("reg_sdf_sign", "reg_deformation", "reg_normal", "reg_empty")
@@ -26,12 +27,12 @@ class Regulariser(nn.Module):
     def __init__(self, key: str) -> None:
         super().__init__()
         if key not in KEYS:
-            raise ValueError(f"loss 'regulariser': key must be one of {KEYS}, got {key!r}")
+            raise ConfigError(f"loss 'regulariser': key must be one of {KEYS}, got {key!r}")
         self.key = key
 
     def forward(self, pred: Dict[str, Tensor], target: Dict[str, Tensor]) -> Tensor:
         if self.key not in pred:
-            raise ValueError(f"loss 'regulariser' needs pred[{self.key!r}], which only the explicit-mesh renderer "
+            raise ConfigError(f"loss 'regulariser' needs pred[{self.key!r}], which only the explicit-mesh renderer "
                              f"(volume_renderer dmtet) produces; pred has keys {sorted(pred)}")
         return pred[self.key].float().mean()
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..errors import ConfigError
+
 #: exp() input above which the backward pass stops growing (gradient = exp(TRUNC_EXP_MAX)).
 TRUNC_EXP_MAX = 15.0
 
@@ -44,5 +46,5 @@ DENSITY_ACTIVATIONS = {
 def density_activation(name: str):
     """Look up a density activation by name (``trunc_exp``, ``exp``, ``softplus``, ``relu``)."""
     if name not in DENSITY_ACTIVATIONS:
-        raise ValueError(f"unknown density activation {name!r}; choose one of {sorted(DENSITY_ACTIVATIONS)}")
+        raise ConfigError(f"unknown density activation {name!r}; choose one of {sorted(DENSITY_ACTIVATIONS)}")
     return DENSITY_ACTIVATIONS[name]

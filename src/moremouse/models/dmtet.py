@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..cameras import Cameras
 from ..geometry.marching_tets import marching_tets
 from ..geometry.tetgrid import grid_edges, tet_grid
@@ -80,17 +81,17 @@ class DMTetRenderer(nn.Module):
                  normals: bool = True):
         super().__init__()
         if sdf_source not in SDF_SOURCES:
-            raise ValueError(f"dmtet sdf_source must be one of {SDF_SOURCES}, got {sdf_source!r}")
+            raise ConfigError(f"dmtet sdf_source must be one of {SDF_SOURCES}, got {sdf_source!r}")
         if int(grid_resolution) < 2:
-            raise ValueError(f"dmtet grid_resolution must be >= 2, got {grid_resolution}")
+            raise ConfigError(f"dmtet grid_resolution must be >= 2, got {grid_resolution}")
         if not 0 <= float(deformation_fraction) < 0.5:
-            raise ValueError(f"dmtet deformation_fraction must be in [0, 0.5) (a vertex may not leave its cell), "
+            raise ConfigError(f"dmtet deformation_fraction must be in [0, 0.5) (a vertex may not leave its cell), "
                              f"got {deformation_fraction}")
         self.radius, self.grid_resolution = float(radius), int(grid_resolution)
         self.export_resolution = int(export_resolution or grid_resolution)
         self.grid_bound = float(grid_bound if grid_bound is not None else radius)
         if not 0 < self.grid_bound <= self.radius:
-            raise ValueError(f"dmtet grid_bound must be in (0, radius={self.radius}], got {self.grid_bound}")
+            raise ConfigError(f"dmtet grid_bound must be in (0, radius={self.radius}], got {self.grid_bound}")
         self.sdf_source, self.sdf_bias = sdf_source, float(sdf_bias)
         self.deformation_fraction, self.empty_margin = float(deformation_fraction), float(empty_margin)
         self.background = background_color(background)

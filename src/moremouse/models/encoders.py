@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..registry import register
 from .attention import TransformerBlock
 
@@ -129,9 +130,9 @@ class ViTTinyEncoder(ImageEncoder):
                  heads: int = 4, mlp_ratio: float = 4.0):
         super().__init__(image_size)
         if image_size % patch_size:
-            raise ValueError(f"vit_tiny: image_size {image_size} must be a multiple of patch_size {patch_size}")
+            raise ConfigError(f"vit_tiny: image_size {image_size} must be a multiple of patch_size {patch_size}")
         if dim % heads:
-            raise ValueError(f"vit_tiny: dim {dim} must be divisible by heads {heads}")
+            raise ConfigError(f"vit_tiny: dim {dim} must be divisible by heads {heads}")
         self.out_dim = dim
         self.patch = nn.Conv2d(3, dim, patch_size, stride=patch_size)
         n = (image_size // patch_size) ** 2

@@ -7,6 +7,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Union
 import torch
 from torch import Tensor, nn
 
+from ..errors import ConfigError
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
 from ..cameras import Cameras
@@ -72,15 +73,15 @@ class MoReMouseNet(nn.Module):
                  frame: str = "world", input_camera: str = "none", lift: str = "none"):
         super().__init__()
         if rays_per_view and patch_size:
-            raise ValueError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
+            raise ConfigError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
         if patch_size is not None and (int(patch_size) < 1 or int(patch_stride) < 1):
-            raise ValueError(f"model: patch_size and patch_stride must be >= 1, got {patch_size}, {patch_stride}")
+            raise ConfigError(f"model: patch_size and patch_stride must be >= 1, got {patch_size}, {patch_stride}")
         if frame not in FRAMES:
-            raise ValueError(f"model.frame must be one of {FRAMES}, got {frame!r}")
+            raise ConfigError(f"model.frame must be one of {FRAMES}, got {frame!r}")
         if input_camera not in INPUT_CAMERA:
-            raise ValueError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
+            raise ConfigError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
         if lift not in LIFTS:
-            raise ValueError(f"model.lift must be one of {LIFTS}, got {lift!r}")
+            raise ConfigError(f"model.lift must be one of {LIFTS}, got {lift!r}")
         self.frame, self.input_camera, self.lift = frame, input_camera, lift
         self.encoder = build_from_cfg("encoder", encoder)
         dec = plain_dict(decoder)
@@ -112,11 +113,11 @@ class MoReMouseNet(nn.Module):
         d.update(overrides)
         unknown = set(d) - {"encoder", "decoder", "field", "renderer", *HINT_KEYS}
         if unknown:
-            raise ValueError(f"model config: unknown keys {sorted(unknown)}; expected encoder, decoder, "
+            raise ConfigError(f"model config: unknown keys {sorted(unknown)}; expected encoder, decoder, "
                              f"field, renderer and optionally {', '.join(HINT_KEYS)}")
         missing = {"encoder", "decoder", "field", "renderer"} - set(d)
         if missing:
-            raise ValueError(f"model config is missing {sorted(missing)}")
+            raise ConfigError(f"model config is missing {sorted(missing)}")
         return cls(**d)
 
     @property

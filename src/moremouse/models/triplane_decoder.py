@@ -13,6 +13,7 @@ import torch
 from torch import Tensor, nn
 from torch.utils.checkpoint import checkpoint
 
+from ..errors import ConfigError
 from ..registry import register
 from .attention import TransformerBlock
 
@@ -34,7 +35,7 @@ class TriplaneTransformer(nn.Module):
                  mlp_ratio: float = 4.0, gradient_checkpointing: bool = False):
         super().__init__()
         if upsample < 1:
-            raise ValueError(f"triplane upsample factor must be >= 1, got {upsample}")
+            raise ConfigError(f"triplane upsample factor must be >= 1, got {upsample}")
         self.plane_size, self.channels, self.out_channels, self.upsample = plane_size, channels, out_channels, upsample
         self.gradient_checkpointing = gradient_checkpointing
         self.tokens = nn.Parameter(torch.randn(1, 3 * plane_size * plane_size, channels) / channels ** 0.5)

@@ -14,6 +14,7 @@ from typing import Any, Dict, Optional
 import lightning as L
 import torch
 
+from ..errors import ConfigError
 from ..losses import CompositeLoss
 from ..metrics import psnr
 from ..models import MoReMouseNet
@@ -55,7 +56,7 @@ class MoReMouseSystem(L.LightningModule):
         self.patch_size, self.patch_stride = self.net.patch_size, self.net.patch_stride
         image_terms = self.criterion.image_terms
         if self.rays_per_view and image_terms:
-            raise ValueError(f"model.rays_per_view renders scattered pixels, but the loss terms {image_terms} need "
+            raise ConfigError(f"model.rays_per_view renders scattered pixels, but the loss terms {image_terms} need "
                              "images: set model.rays_per_view=null and model.patch_size (random crops) or "
                              "leave both null (whole renders), or drop those terms (weight 0)")
         self._val_batch: Optional[Dict[str, torch.Tensor]] = None

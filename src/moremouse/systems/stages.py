@@ -17,6 +17,7 @@ from typing import Any, Dict, Optional
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torch import nn
+from ..errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +39,7 @@ def stage2_config(cfg: DictConfig) -> DictConfig:
     s2 = OmegaConf.to_container(cfg.stage2, resolve=True)
     unknown = set(s2) - {"enabled", *MERGED}
     if unknown:
-        raise ValueError(f"stage2: unknown keys {sorted(unknown)}; expected enabled, {', '.join(MERGED)}")
+        raise ConfigError(f"stage2: unknown keys {sorted(unknown)}; expected enabled, {', '.join(MERGED)}")
     out = copy.deepcopy(cfg)
     for key in MERGED:
         block = s2.get(key)
