@@ -237,3 +237,13 @@ def test_tiny_network_with_dmtet_trains_one_step(compose_train):
     assert out["rgb"].shape == (2, 1, 32, 32, 3)
     (out["rgb"].mean() + out["reg_empty"].sum() + out["reg_sdf_sign"].sum()).backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.decoder.parameters())
+
+
+def test_extract_mesh_above_the_tet_limit_uses_marching_cubes_of_the_same_level_set():
+    r = renderer(grid_resolution=16)
+    (verts, faces), = r.extract_mesh(SphereField(0.3), torch.zeros(1, 3, 4, 8, 8), resolution=160)
+    assert faces.shape[0] > 1000
+    assert torch.allclose(verts.norm(dim=1), torch.full((verts.shape[0],), 0.3), atol=0.005)
+    v0, v1, v2 = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    volume = (v0 * torch.linalg.cross(v1, v2)).sum() / 6
+    assert abs(float(volume) / (4 / 3 * math.pi * 0.3 ** 3) - 1) < 0.02

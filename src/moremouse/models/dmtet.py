@@ -46,6 +46,8 @@ from ..render.mesh.soft import edge_neighbors
 from .nerf_renderer import CameraBatch, _per_batch, background_color
 
 SDF_SOURCES = ("density", "sdf")
+#: finest tet grid :meth:`DMTetRenderer.extract_mesh` builds (6·128³ = 12.6M tets, ~0.2 GB cached)
+MAX_TET_RESOLUTION = 128
 REG_KEYS = ("reg_sdf_sign", "reg_deformation", "reg_normal", "reg_empty")
 
 
@@ -216,9 +218,28 @@ class DMTetRenderer(nn.Module):
     def extract_mesh(self, field: nn.Module, triplanes: Tensor,
                      resolution: Optional[int] = None) -> List[Tuple[Tensor, Tensor]]:
         """One (verts (M,3), faces (F,3) long) mesh per batch element, in the model frame, at
-        ``resolution`` cells per axis (default ``export_resolution``). Faces are outward-oriented."""
-        mv, mf, *_ = self.meshes(field, triplanes, resolution or self.export_resolution)
-        return list(zip(mv, mf))
+        ``resolution`` cells per axis (default ``export_resolution``). Faces are outward-oriented.
+
+        Up to :data:`MAX_TET_RESOLUTION` cells: marching tets on the deformed grid (the surface the
+        training rendered). Finer (e.g. the paper's 256³): the same level set s = 0 by
+        coarse-to-fine marching cubes (:func:`moremouse.geometry.extract.extract_isosurface`),
+        without the vertex offsets (a finer lattice needs no sub-cell deformation); each batch
+        element then queries the field for the whole batch, so extract one scene at a time."""
+        res = int(resolution or self.export_resolution)
+        if res <= MAX_TET_RESOLUTION:
+            mv, mf, *_ = self.meshes(field, triplanes, res)
+            return list(zip(mv, mf))
+        from ..geometry.extract import extract_isosurface
+
+        out = []
+        for i in range(triplanes.shape[0]):
+            def query(p: Tensor, i: int = i) -> Tensor:
+                return self._query_s(field, triplanes, p.unsqueeze(0).expand(triplanes.shape[0], -1, -1))[i]
+
+            v, f, _ = extract_isosurface(query, res + 1, level=0.0, bound=self.grid_bound, coarse=res // 4 + 1,
+                                         device=triplanes.device)
+            out.append((torch.from_numpy(v).to(triplanes.device), torch.from_numpy(f).to(triplanes.device)))
+        return out
 
     # -- rendering ------------------------------------------------------------------------------
     def forward(self, field: nn.Module, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
