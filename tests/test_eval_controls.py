@@ -131,6 +131,12 @@ def test_methods_see_real_blank_and_shuffled_inputs(ball4_root):
     off = evaluate_methods({"copy": CopyColour()}, str(ball4_root), EvalConfig(hull_resolution=16, controls=False),
                            progress=False)
     assert "controls" not in off["copy"]
+    # control_methods picks which image-reading methods get the controls
+    a, b = CopyColour(), CopyColour()
+    some = evaluate_methods({"a": a, "b": b}, str(ball4_root), EvalConfig(hull_resolution=16, control_methods=["a"]),
+                            progress=False)
+    assert "controls" in some["a"] and "controls" not in some["b"]
+    assert len(a.inputs) == 3 * len(ds) and len(b.inputs) == len(ds)
 
 
 def test_input_blind_flag_and_reports(ball4_root, tmp_path):
