@@ -246,7 +246,7 @@ def _cli(tmp_path, *args, env=None):
 @pytest.mark.slow
 @pytest.mark.assets
 def test_cli_end_to_end(real_root, tiny_ckpt, tmp_path):
-    r = _cli(tmp_path, f"ckpt={tiny_ckpt}", f"out={tmp_path / 'ev'}", f"real.render_scale={SCALE}")
+    r = _cli(tmp_path, f"ckpt_path={tiny_ckpt}", f"out={tmp_path / 'ev'}", f"real.render_scale={SCALE}")
     assert r.returncode == 0, r.stderr[-3000:]
     for name in ("real_frame.json", "real_frame.md", "real_frame.png"):
         assert (tmp_path / "ev" / name).is_file()
@@ -258,7 +258,7 @@ def test_cli_end_to_end(real_root, tiny_ckpt, tmp_path):
 
 @pytest.mark.slow
 def test_cli_missing_checkpoint(tmp_path):
-    r = _cli(tmp_path, f"ckpt={tmp_path / 'missing.ckpt'}", f"out={tmp_path / 'ev'}")
+    r = _cli(tmp_path, f"ckpt_path={tmp_path / 'missing.ckpt'}", f"out={tmp_path / 'ev'}")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"error: checkpoint not found: {tmp_path / 'missing.ckpt'}"]
     assert not (tmp_path / "ev").exists()
 

@@ -103,7 +103,7 @@ def test_tiled_matches_bruteforce(tile_size):
 def test_float32_matches_bruteforce_and_renderer_interface():
     means, quats, scales, opac, colors = random_scene(200, channels=4, dtype=torch.float32, seed=3)
     cams = rig(2, 32, dtype=torch.float32)
-    r = build("renderer", "gaussians", backend="torch")
+    r = build("splatter", "gaussians", backend="torch")
     assert isinstance(r, GaussianRenderer)
     out = r(means, quats, scales, opac, colors, cams)
     ref = rasterize_bruteforce(means, quats, scales, opac, colors, cams.viewmats, cams.K, 32, 32,

@@ -265,7 +265,7 @@ def test_input_view_frame_renders_relative_to_the_input_camera():
     from scipy.spatial.transform import Rotation
 
     cfg = {**OmegaConf.to_container(OmegaConf.load(CONFIGS / "tiny.yaml")), "lift": "none"}
-    assert cfg["frame"] == "world"  # the paper's frame is the default
+    assert cfg["frame"] == "world"  # the default (ours: the paper does not say which frame it uses)
     net = MoReMouseNet.from_config({**cfg, "frame": "input_view"}).eval()
     cams = sphere_rig(6, resolution=12)
     with torch.no_grad():

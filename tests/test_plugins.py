@@ -52,3 +52,17 @@ def test_plugin_baseline_predicts(plugin_site):
             "print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_plugin_rig_is_usable_by_key_in_the_dataset_config(plugin_site):
+    """The plug-in's ``ring`` rig was listed but could not be used: ``data.generation.train.rig``."""
+    code = ("from moremouse.data.plan import SceneSpec, scene_cameras; from moremouse.registry import REGISTRY; "
+            "gen = {'resolution': 16, 'radius': 2.22, 'fov_deg': 29.86, 'eval': {}, "
+            "'train': {'views_per_scene': 6, 'rig': {'name': 'ring', 'elevation_deg': 30.0}}}; "
+            "c = scene_cameras(gen, SceneSpec('k', 'train', 0, 0, 3)); "
+            "assert c.names == [f'ring{i}' for i in range(6)] and c.width == 16, c.names; "
+            "assert not REGISTRY.plugin_failures, REGISTRY.plugin_failures; "
+            "from moremouse.baselines import ReconstructionMethod; "
+            "assert issubclass(REGISTRY.find('baseline', 'ellipsoid'), ReconstructionMethod); print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
+    assert out.returncode == 0, out.stderr[-2000:]

@@ -10,10 +10,16 @@ def test_register_find_build():
     reg = Registry()
     reg._loaded = True  # isolated registry: no built-ins
 
+    import torch.nn as nn
+
     @reg.register("loss", "dummy_l1")
-    class L1:
+    class L1(nn.Module):
         def __init__(self, weight=1.0):
+            super().__init__()
             self.weight = weight
+
+        def forward(self, pred, target):
+            return 0.0
 
     assert reg.find("loss", "dummy_l1") is L1
     assert reg.build("loss", "dummy_l1", weight=2.0).weight == 2.0
@@ -23,9 +29,9 @@ def test_register_find_build():
 def test_duplicate_key_is_error():
     reg = Registry()
     reg._loaded = True
-    reg.add("body", "x", object)
-    with pytest.raises(RegistryError, match="duplicate body key 'x'"):
-        reg.add("body", "x", int)
+    reg.add("rig", "x", object)
+    with pytest.raises(RegistryError, match="duplicate rig key 'x'"):
+        reg.add("rig", "x", int)
 
 
 def test_unknown_key_lists_known():

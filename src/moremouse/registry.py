@@ -2,7 +2,9 @@
 
 Built-in components register themselves when their sub-package is imported; ``find`` imports the
 built-in sub-packages and the ``moremouse.plugins`` entry points on first use, so configs can name
-any component by key without importing code. Components whose module pulls in Lightning (seconds of
+any component by key without importing code. Each kind has an interface (:mod:`moremouse.contracts`),
+checked when a component registers; a plug-in with a component that breaks it is refused whole.
+A component's options are its constructor's keyword arguments: ``build`` refuses any other. Components whose module pulls in Lightning (seconds of
 import time) are listed in ``DEFERRED_BUILTINS`` and imported only when that key is looked up or the
 kind is listed.
 
@@ -21,7 +23,8 @@ import logging
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional
 
-from .errors import MoReMouseError
+from .contracts import check_contract
+from .errors import ConfigError, MoReMouseError
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +33,8 @@ KINDS = (
     "body",  # articulated body models (mammal, procedural, google)
     "pose_prior",  # pose sequence generators
     "rig",  # camera rigs (sphere, eval4, dannce)
-    "renderer",  # mesh / gaussian renderers
+    "renderer",  # mesh renderers: (vertices, faces, cameras, ...) -> images (mesh, gaussians)
+    "splatter",  # Gaussian splatting: (means, quats, scales, opacities, colors, cameras) -> images
     "scene_source",  # what the dense-view dataset renders (mesh body, avatar)
     "dataset",  # datasets / data modules
     "encoder",  # image encoders (dinov2, vit_tiny)
@@ -39,7 +43,6 @@ KINDS = (
     "volume_renderer",  # NeRF / DMTet
     "loss",  # reconstruction loss terms
     "embedding_loss",  # geodesic embedding objectives
-    "metric",  # evaluation metrics
     "baseline",  # reconstruction methods compared in evaluation
     "segmenter",  # foreground masks of input photos / videos (moremouse-reconstruct)
     "system",  # LightningModules
@@ -57,7 +60,6 @@ BUILTIN_PACKAGES = (
     "moremouse.losses",
     "moremouse.metrics",
     "moremouse.baselines",
-    "moremouse.avatar",
     "moremouse.reconstruct",
 )
 
@@ -98,6 +100,7 @@ class Registry:
         self._loaded = False
         self._loading = False
         self.plugin_failures: List[PluginFailure] = []
+        self._added: List[tuple] = []  # (kind, key) registered by the plug-in being loaded
 
     # -- registration -------------------------------------------------------------------------
     def _check_kind(self, kind: str) -> None:
@@ -110,6 +113,7 @@ class Registry:
             raise RegistryError(f"component name must be a non-empty string, got {name!r}")
         table = self._entries[kind]
         origin = self._origin_stack[-1] if self._origin_stack else _origin_of(obj)
+        check_contract(kind, name, obj)
         if name in table:
             old = table[name]
             if old.obj is obj:  # re-import of the same module object
@@ -119,6 +123,8 @@ class Registry:
                 f"({_qualname(old.obj)}), now by {origin} ({_qualname(obj)})"
             )
         table[name] = Entry(name, obj, origin)
+        if self._origin_stack:
+            self._added.append((kind, name))
         return obj
 
     def register(self, kind: str, name: str) -> Callable[[Any], Any]:
@@ -140,7 +146,14 @@ class Registry:
         return table[name].obj
 
     def build(self, kind: str, name: str, **kwargs: Any) -> Any:
-        return self.find(kind, name)(**kwargs)
+        """``find(kind, name)(**kwargs)``; an option the component does not take is one ConfigError line
+        (its constructor's keyword arguments are its option schema, their defaults the defaults)."""
+        obj = self.find(kind, name)
+        unknown, known = _unknown(obj, kwargs)
+        if unknown:
+            raise ConfigError(f"{kind} {name!r}: unknown option{'s' if len(unknown) > 1 else ''} "
+                              f"{', '.join(unknown)}; options: {', '.join(known) or '(none)'}")
+        return obj(**kwargs)
 
     def entries(self, kind: Optional[str] = None) -> Dict[str, Dict[str, Entry]]:
         self.load()
@@ -193,15 +206,37 @@ class Registry:
         for ep in group:
             dist = getattr(getattr(ep, "dist", None), "name", None) or ep.value.split(":")[0]
             self._origin_stack.append(f"plugin:{dist}")
+            self._added = []
             try:
                 hook = ep.load()
                 hook(self)
             except Exception as exc:  # one broken plug-in must not take the rest down
+                for kind, name in self._added:  # refused as a whole: none of its components stay
+                    self._entries[kind].pop(name, None)
                 msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
                 self.plugin_failures.append(PluginFailure(ep.name, msg))
                 log.warning("moremouse plugin %r (%s) failed to load: %s", ep.name, dist, msg)
             finally:
                 self._origin_stack.pop()
+
+
+def _unknown(obj: Any, keys: Any) -> tuple:
+    """(sorted keys ``obj``'s call does not accept, its keyword parameters); nothing unknown with **kwargs."""
+    import inspect
+
+    try:
+        params = inspect.signature(obj).parameters.values()
+    except (TypeError, ValueError):
+        return [], []
+    if any(p.kind == p.VAR_KEYWORD for p in params):
+        return [], []
+    known = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return sorted(set(keys) - set(known)), known
+
+
+def unknown_options(kind: str, name: str, keys: Any) -> tuple:
+    """(options in ``keys`` that component ``kind``/``name`` does not take, the options it takes)."""
+    return _unknown(REGISTRY.find(kind, name), keys)
 
 
 def _qualname(obj: Any) -> str:
@@ -257,5 +292,5 @@ def build_from_cfg(kind: str, cfg: Any, **extra: Any) -> Any:
 
 
 __all__ = ["KINDS", "DEFERRED_BUILTINS", "REGISTRY", "Registry", "RegistryError", "register", "find", "build",
-           "build_from_cfg"]
+           "build_from_cfg", "unknown_options"]
 

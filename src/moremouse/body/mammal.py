@@ -1,6 +1,7 @@
 """``mammal``: the MAMMAL articulated mouse (An et al. 2023; mesh of Bolaños et al. 2021).
 
-140 joints, 14522 vertices (13060 without the mouth interior, as in MoReMouse), 21 bone
+140 joints, 14522 vertices (13060 without the mouth interior; the paper reports 13059, see
+configs/body/mammal.yaml), 21 bone
 parameters = 20 bone-length groups (scale ``sigmoid(b)+0.5`` on the joint's parent offset,
 group = ``bone_length_mapper - 1``, ids ≤ 0 unscaled) + the chest deformer on joint 119
 (``c = sigmoid(b_20 + logit 0.4)·2 + 0.2`` along local y, ``1/√c`` on x and z).

@@ -53,6 +53,27 @@ def _snapshot_default(cfg: DictConfig) -> None:
     write_hydra_snapshot(cfg, out / ".hydra")
 
 
+def resolve_ckpt(cfg: DictConfig, required: bool = True, hint: str = "a moremouse-train checkpoint, e.g. "
+                 "RUN/checkpoints/last.ckpt"):
+    """``ckpt_path`` (the checkpoint key of every command), or its deprecated alias ``ckpt`` (a warning
+    on stderr; the two must agree when both are given). None when neither is set and not ``required``."""
+    from ..errors import ConfigError
+
+    path, alias = cfg.get("ckpt_path"), cfg.get("ckpt")
+    if path and alias and str(path) != str(alias):
+        raise ConfigError(f"ckpt={alias} and ckpt_path={path} disagree: give ckpt_path only (ckpt is its "
+                          "deprecated alias)")
+    if alias and not path:
+        msg = f"ckpt= is deprecated, use ckpt_path={alias}"
+        log.warning(msg)
+        print(f"warning: {msg}", file=sys.stderr)
+    if not (path or alias):
+        if required:
+            raise ConfigError(f"give ckpt_path=PATH ({hint})")
+        return None
+    return str(path or alias)
+
+
 def report_user_error(exc: BaseException) -> None:
     """One line on stderr, the same line in the job log."""
     from ..errors import one_line

@@ -1,8 +1,8 @@
 """``moremouse-eval``: compare reconstruction methods on the held-out evaluation set (paper Table 1).
 
-    moremouse-eval ckpt=RUN/checkpoints/last.ckpt                 # MoReMouse vs. template and mean_target
-    moremouse-eval ckpt=A.ckpt +methods.ablation='{name: moremouse, ckpt_path: B.ckpt}'
-    moremouse-eval data_root=/data/dense_view-xxxx ckpt=...        # an existing dataset folder
+    moremouse-eval ckpt_path=RUN/checkpoints/last.ckpt            # MoReMouse vs. template and mean_target
+    moremouse-eval ckpt_path=A.ckpt +methods.ablation='{name: moremouse, ckpt_path: B.ckpt}'
+    moremouse-eval data_root=/data/dense_view-xxxx ckpt_path=...   # an existing dataset folder
 
 Writes results.csv, results.md, results.png (bar chart), qualitative.png, summary.json/.md into
 ``out`` (default: the Hydra run dir).
@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from ..errors import ConfigError, InputNotFoundError
 from ..utils.output_folders import refuse_nonempty
-from ._hydra import hydra_entry
+from ._hydra import hydra_entry, resolve_ckpt
 from ..utils.config_checks import check_config
 
 log = logging.getLogger("moremouse.eval")
@@ -28,7 +28,7 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
                   context: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """{label: {name: <baseline key>, ...args}} -> {label: ReconstructionMethod}.
 
-    Default specs: the ``methods`` mapping plus the ``ckpt`` shorthand. Baselines that take the
+    Default specs: the ``methods`` mapping plus the ``ckpt_path`` shorthand (``ckpt``: deprecated alias). Baselines that take the
     scene's ``body`` / ``pose_prior`` / ``generation`` / ``source`` / ``renderer`` get ``context``
     (default: the run's data config, :func:`moremouse.baselines.scene_context`)."""
     from ..baselines import build_methods as build, scene_context
@@ -36,10 +36,11 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
 
     if specs is None:
         specs = plain_dict(cfg.get("methods"))
-        if cfg.get("ckpt"):
-            specs = {"moremouse": {"name": "moremouse", "ckpt_path": str(cfg.ckpt)}, **specs}
+        ckpt = resolve_ckpt(cfg, required=False)
+        if ckpt:
+            specs = {"moremouse": {"name": "moremouse", "ckpt_path": ckpt}, **specs}
         if not specs:
-            raise ConfigError("nothing to evaluate: give ckpt=PATH and/or methods.<label>={name: <baseline key>, ...}")
+            raise ConfigError("nothing to evaluate: give ckpt_path=PATH and/or methods.<label>={name: <baseline key>, ...}")
     if context is None:
         context = scene_context(cfg.body, cfg.pose_prior, cfg.data.generation)
     return build(specs, context)

@@ -4,7 +4,7 @@
     moremouse-reconstruct ckpt_path=... input=frames/ mask=masks/ out=recon/ device=cuda
     moremouse-reconstruct ckpt_path=... input=video.mp4 mask=mog2 turntable=true out=recon/
 
-``ckpt=`` is accepted as an alias of ``ckpt_path=``. Outputs per frame under ``out/<frame>/``, the
+``ckpt=`` is a deprecated alias of ``ckpt_path=``. Outputs per frame under ``out/<frame>/``, the
 run's ``frames.json`` and ``run.json`` (docs/reconstruct.md). Exit status: 0 when some frame is
 reconstructed or already complete, 1 when every frame failed, 2 for a user error.
 """
@@ -17,21 +17,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from ._hydra import hydra_entry
+from ._hydra import hydra_entry, resolve_ckpt
 
 log = logging.getLogger("moremouse")
-
-
-def resolve_ckpt(cfg: DictConfig) -> str:
-    """``ckpt_path``, or its alias ``ckpt`` (the two must agree when both are given)."""
-    from ..errors import ConfigError
-
-    path, alias = cfg.get("ckpt_path"), cfg.get("ckpt")
-    if path and alias and str(path) != str(alias):
-        raise ConfigError(f"ckpt={alias} and ckpt_path={path} disagree: give one (ckpt is an alias of ckpt_path)")
-    if not (path or alias):
-        raise ConfigError("give ckpt_path=PATH (a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt)")
-    return str(path or alias)
 
 
 def run(cfg: DictConfig) -> dict:

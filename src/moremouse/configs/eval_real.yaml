@@ -5,7 +5,8 @@ defaults:
   - hydra: default
 
 task_name: eval_real
-ckpt: null                  # a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt
+ckpt_path: null             # a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt
+ckpt: null                  # deprecated alias of ckpt_path
 out: null                   # null = the Hydra run dir (never inside the assets)
 assets_dir: ${paths.assets_dir}   # folder holding real/ and mammal_mouse/; null = ../shared/assets lookup
 real:

@@ -6,7 +6,7 @@ defaults:
 
 task_name: reconstruct
 ckpt_path: null             # a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt
-ckpt: null                  # alias of ckpt_path
+ckpt: null                  # deprecated alias of ckpt_path
 input: null                 # an image, a folder of images (sorted by name) or a video file
 pattern: null               # folder input: only the file names matching this glob, e.g. '*_orig.png'
 stride: 1                   # folder / video: every stride-th frame

@@ -77,13 +77,46 @@ def plan_scenes(gen: Dict[str, Any]) -> Dict[str, List[SceneSpec]]:
     return out
 
 
+def rig_cameras(rig: Any, common: Dict[str, Any], where: str, resolution: int) -> Cameras:
+    """Cameras of the ``rig`` kind component named by ``rig`` (``{name: key, **options}`` or a key).
+
+    ``common`` (radius, fov_deg, resolution, ...) is passed where the rig's signature takes it; the
+    rig's own options override it. The rig must return square ``resolution`` px :class:`Cameras`."""
+    import inspect
+
+    from ..registry import build, find
+
+    cfg = {"name": rig} if isinstance(rig, str) else dict(rig)
+    if "name" not in cfg:
+        raise ConfigError(f"{where} needs a 'name' (a rig key, see moremouse-list rig), got {cfg!r}")
+    key = cfg.pop("name")
+    params = inspect.signature(find("rig", key)).parameters
+    kwargs = {k: v for k, v in common.items() if k in params}
+    kwargs.update(cfg)
+    cams = build("rig", key, **kwargs)
+    if not isinstance(cams, Cameras) or (cams.width, cams.height) != (resolution, resolution):
+        got = f"{cams.width}x{cams.height} px cameras" if isinstance(cams, Cameras) else type(cams).__name__
+        raise ConfigError(f"{where}: the rig must return Cameras of data.generation.resolution² = "
+                          f"{resolution}x{resolution} px, got {got}")
+    return cams
+
+
 def scene_cameras(gen: Dict[str, Any], spec: SceneSpec) -> Cameras:
+    """A scene's cameras: the ``sphere`` rig (train) / ``eval4`` rig (eval) unless the split's ``rig``
+    names another ``rig`` component."""
     res = int(gen["resolution"])
+    common = {"radius": float(gen["radius"]), "fov_deg": float(gen["fov_deg"]), "resolution": res}
     if spec.split == "train":
         tr = gen["train"]
+        if tr.get("rig") is not None:
+            common.update(num_views=int(tr["views_per_scene"]), include_poles=bool(tr.get("include_poles", True)),
+                          seed=spec.seed, jitter=float(tr.get("jitter", 0.0)))
+            return rig_cameras(tr["rig"], common, "data.generation.train.rig", res)
         return sphere_rig(int(tr["views_per_scene"]), radius=float(gen["radius"]), fov_deg=float(gen["fov_deg"]),
                           resolution=res, include_poles=bool(tr.get("include_poles", True)), seed=spec.seed,
                           jitter=float(tr.get("jitter", 0.0)))
+    if gen["eval"].get("rig") is not None:
+        return rig_cameras(gen["eval"]["rig"], common, "data.generation.eval.rig", res)
     return orthogonal_eval_rig(radius=float(gen["radius"]), fov_deg=float(gen["fov_deg"]), resolution=res,
                                views=tuple(gen["eval"].get("views", ("front", "back", "left", "right"))))
 

@@ -36,6 +36,17 @@ def background_color(spec: BackgroundSpec) -> Tensor:
     return c
 
 
+#: embedding colour mappings (``data.generation.source.color_mapping``): options of
+#: :func:`moremouse.embedding.embedding_to_colors`
+COLOR_MAPPINGS = {
+    # ours: hue in [0, 0.8] so snout and tail tip do not wrap to the same red, saturation >= 0.25 so
+    # no vertex is white (invisible on the white background)
+    "remapped": {"hue_range": (0.0, 0.8), "saturation_range": (0.25, 1.0)},
+    # the paper's H = PCA1(E), S = PCA2(E), V = 1, each over the full [0, 1]
+    "paper": {"hue_range": (0.0, 1.0), "saturation_range": (0.0, 1.0)},
+}
+
+
 def centre_vertices(vertices: Tensor, center: str) -> Tensor:
     """(V,3) -> (V,3). ``"origin"``: keep the body model's own origin at the world origin (paper:
     "the origin of its internally driven mesh model"); ``"centroid"``: subtract the vertex mean."""
@@ -58,21 +69,25 @@ class MeshBodySource(nn.Module):
         poses: PoseParams with T frames (the pose sequence).
         renderer: the mesh renderer callable (``build("renderer", "mesh")``).
         embedding_colors: (V,3) geodesic-embedding colours in [0,1]; default computed with
-            :func:`moremouse.embedding.vertex_embedding_colors`.
+            :func:`moremouse.embedding.vertex_embedding_colors` and ``color_mapping``.
+        color_mapping: ``remapped`` (ours, the default) or ``paper`` (:data:`COLOR_MAPPINGS`).
     """
 
     def __init__(self, body: BodyModel, poses: PoseParams, renderer, background: BackgroundSpec = "white",
                  center: str = "origin", mm_to_unit: float = PAPER_MM_TO_UNIT,
-                 embedding_colors: Optional[Tensor] = None) -> None:
+                 embedding_colors: Optional[Tensor] = None, color_mapping: str = "remapped") -> None:
         super().__init__()
         centre_vertices(torch.zeros(1, 3), center)  # validate early
+        if color_mapping not in COLOR_MAPPINGS:
+            raise ConfigError(f"data.generation.source.color_mapping must be one of {', '.join(COLOR_MAPPINGS)}, "
+                              f"got {color_mapping!r}")
         self.body, self.poses, self.renderer = body, poses, renderer
         self.center, self.mm_to_unit = center, float(mm_to_unit)
         self.register_buffer("background", background_color(background), persistent=False)
         if embedding_colors is None:
             from ..embedding import vertex_embedding_colors
 
-            embedding_colors = vertex_embedding_colors(body)
+            embedding_colors = vertex_embedding_colors(body, **COLOR_MAPPINGS[color_mapping])
         emb = torch.as_tensor(embedding_colors, dtype=torch.float32)
         if emb.shape != (body.num_vertices, 3):
             raise ValueError(f"embedding colours must be (V,3) = ({body.num_vertices},3), got {tuple(emb.shape)}")

@@ -201,7 +201,7 @@ def load_checkpoint_network(ckpt_path: Optional[str]) -> Any:
     from ..errors import ConfigError, InputNotFoundError
 
     if not ckpt_path:
-        raise ConfigError("give ckpt=PATH (a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt)")
+        raise ConfigError("give ckpt_path=PATH (a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt)")
     if not Path(ckpt_path).is_file():
         raise InputNotFoundError(f"checkpoint not found: {ckpt_path}")
     return load_network(str(ckpt_path))  # corrupt / foreign / mismatching files: one CheckpointError line

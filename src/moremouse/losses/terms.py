@@ -63,7 +63,9 @@ class MSELoss(nn.Module):
 
 @register("loss", "smooth_l1")
 class SmoothL1Loss(nn.Module):
-    """Smooth-L1 (Huber / β) on RGB. The paper gives no β; the default is torch's 1.0."""
+    """Smooth-L1 (Huber / β) on RGB. The paper gives no β; the default is torch's 1.0, which on RGB in
+    [0, 1] equals 0.5·MSE (every error is below β); ``loss/paper.yaml`` sets β = 0.05 (ours), so errors
+    above it are penalised linearly ("penalizes large RGB discrepancies", paper supplementary)."""
 
     def __init__(self, beta: float = 1.0, key: str = "rgb") -> None:
         super().__init__()

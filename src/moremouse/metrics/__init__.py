@@ -1,4 +1,4 @@
-"""Evaluation: image metrics (kind ``metric``), visual-hull IoU, results tables."""
+"""Evaluation: image metrics (the four of Table 1), visual-hull IoU, results tables."""
 
 from .image import METRIC_KEYS, MetricSuite, evaluate_images, lpips_distance, mask_iou, psnr, ssim
 from .paired import paired_comparisons, paired_difference, paired_markdown, write_per_view_csv

@@ -1,4 +1,5 @@
-"""Novel-view metrics: PSNR, SSIM, LPIPS, mask IoU (registry kind ``metric``).
+"""Novel-view metrics: PSNR, SSIM, LPIPS, mask IoU: the fixed set of the paper's Table 1 (no registry
+kind: evaluation always reports these four, by :data:`METRIC_KEYS`).
 
 Each metric is ``fn(pred, target) -> (B,)`` per-image values on channel-last float images in [0,1]
 (masks: (B,H,W) or (B,H,W,1)). Conventions:
@@ -19,7 +20,6 @@ import torch
 from torch import Tensor
 
 from ..perceptual.lpips_net import LpipsHandle
-from ..registry import register
 
 
 def _check_images(pred: Tensor, target: Tensor, who: str) -> None:
@@ -32,7 +32,6 @@ def _bchw(x: Tensor) -> Tensor:
     return x.permute(0, 3, 1, 2).float()
 
 
-@register("metric", "psnr")
 def psnr(pred: Tensor, target: Tensor) -> Tensor:
     """(B,H,W,C) x2 -> (B,) PSNR in dB (data range 1)."""
     _check_images(pred, target, "psnr")
@@ -41,7 +40,6 @@ def psnr(pred: Tensor, target: Tensor) -> Tensor:
     return peak_signal_noise_ratio(_bchw(pred), _bchw(target), data_range=1.0, reduction="none", dim=(1, 2, 3))
 
 
-@register("metric", "ssim")
 def ssim(pred: Tensor, target: Tensor) -> Tensor:
     """(B,H,W,C) x2 -> (B,) SSIM."""
     _check_images(pred, target, "ssim")
@@ -61,7 +59,6 @@ def _mask(x: Tensor, who: str) -> Tensor:
     return x > 0.5 if x.dtype != torch.bool else x
 
 
-@register("metric", "iou")
 def mask_iou(pred_mask: Tensor, target_mask: Tensor) -> Tensor:
     """(B,H,W[,1]) x2 -> (B,) intersection over union of the binarised masks."""
     a, b = _mask(pred_mask, "iou"), _mask(target_mask, "iou")
@@ -72,7 +69,6 @@ def mask_iou(pred_mask: Tensor, target_mask: Tensor) -> Tensor:
     return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
 
 
-@register("metric", "lpips")
 def lpips_distance(pred: Tensor, target: Tensor, handle: LpipsHandle) -> Tensor:
     """(B,H,W,3) x2 -> (B,) LPIPS-Alex (no gradients)."""
     _check_images(pred, target, "lpips")

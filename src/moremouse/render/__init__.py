@@ -1,4 +1,5 @@
-"""Renderers: the pure-PyTorch triangle mesh rasterizer (``mesh``) and, when present, Gaussians."""
+"""Renderers: the pure-PyTorch triangle mesh rasterizer (``renderer`` key ``mesh``) and Gaussian splatting
+(``splatter`` key ``gaussians``; ``renderer`` key ``gaussians`` splats a mesh)."""
 
 import importlib.util as _ilu
 

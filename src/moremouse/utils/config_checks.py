@@ -6,6 +6,13 @@ matrices, the first only after training had run. :func:`check_config` checks the
 command reads, by key, and raises one :class:`~moremouse.errors.ConfigError` naming the key, what
 it must be and what it got. Keys absent from a config are skipped (each command has its own
 groups); component-specific options are checked by the components themselves.
+
+Unknown keys are refused too (a misspelt ``optim``, ``data`` or ``loader`` key used to be silently
+ignored): :data:`SCHEMAS` lists every key each fixed node may hold, its defaults stay in the
+group's YAML; the options of a component node (``{name: key, ...}``: the dense-view scene source
+and renderer here, every other component when it is built) are its constructor's keyword
+arguments (:func:`moremouse.registry.unknown_options`); ``trainer`` keys are ``lightning.Trainer``
+arguments.
 """
 
 from __future__ import annotations
@@ -180,9 +187,105 @@ def check_value(rule: Rule, value: Any) -> None:
         raise ConfigError(f"{rule.key} must be {_requirement(rule)}, got {shown!r}{hint}")
 
 
+_OPTIM = ("lr", "weight_decay", "betas", "warmup_steps", "total_steps", "min_lr_ratio")
+_CHECKPOINT = ("every_n_steps", "keep")
+
+#: every key of each fixed config node; a key not listed is refused
+SCHEMAS: Dict[str, Tuple[str, ...]] = {
+    "optim": _OPTIM,
+    "checkpoint": _CHECKPOINT,
+    "stage2.optim": _OPTIM,
+    "stage2.checkpoint": _CHECKPOINT,
+    "data": ("name", "root", "generation", "engine", "shard_range", "sample", "loader"),
+    "data.generation": ("source", "renderer", "num_frames", "seed", "resolution", "radius", "fov_deg", "train",
+                        "eval", "scenes_per_shard"),
+    "data.generation.train": ("max_frames", "sets_per_frame", "views_per_scene", "include_poles", "jitter", "rig"),
+    "data.generation.eval": ("max_frames", "views", "rig"),
+    "data.engine": ("name", "devices", "accelerator", "num_nodes"),
+    "data.sample": ("num_target_views", "input_fraction", "input_size", "seed"),
+    "data.loader": ("batch_size", "num_workers", "val_scenes", "pin_memory"),
+    # = the fields of moremouse.evaluation.runner.EvalConfig (tests/test_config_schemas.py keeps them equal)
+    "eval": ("max_scenes", "hull_resolution", "hull_step", "input_fraction", "input_size", "seed", "lpips_trunk",
+             "allow_random_lpips_trunk", "preview_scenes", "resolution", "controls", "control_methods"),
+}
+
+#: component nodes checked against their component's constructor: node -> (kind, arguments the code passes)
+COMPONENT_NODES: Dict[str, Tuple[str, Tuple[str, ...]]] = {
+    "data.generation.source": ("scene_source", ("body", "poses", "renderer")),
+    "data.generation.renderer": ("renderer", ()),
+}
+
+_SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + list(COMPONENT_NODES),
+                  "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "trainer"]}
+
+#: Trainer arguments moremouse sets itself (build_trainer) or reads from another key
+_TRAINER_OWN = {"default_root_dir": "the run folder (hydra.run.dir)", "logger": "logger=csv|tensorboard|wandb|none",
+                "callbacks": "set by moremouse-train", "resume_from_checkpoint": "ckpt_path=..."}
+
+
+def _node_keys(cfg: Any, key: str) -> Optional[list]:
+    node = _lookup(cfg, key)
+    if node is _ABSENT or node is None:
+        return None
+    if OmegaConf.is_dict(node) or isinstance(node, dict):
+        return [str(k) for k in node.keys()]
+    raise ConfigError(f"{key} must be a mapping of options, got {node!r}")
+
+
+def _refuse(key: str, unknown: Iterable[str], known: Iterable[str]) -> None:
+    unknown = sorted(unknown)
+    if unknown:
+        raise ConfigError(f"{key}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+                          f"known: {', '.join(sorted(known))}")
+
+
+def _check_trainer(cfg: Any) -> None:
+    keys = _node_keys(cfg, "trainer")
+    if keys is None:
+        return
+    import inspect
+
+    import lightning.pytorch as L
+
+    for k in keys:
+        if k in _TRAINER_OWN:
+            raise ConfigError(f"trainer.{k} cannot be set: {_TRAINER_OWN[k]}")
+    known = set(inspect.signature(L.Trainer.__init__).parameters) - {"self"} | {"progress_refresh_rate"}
+    _refuse("trainer", set(keys) - known, known)
+
+
+def _check_component(cfg: Any, key: str) -> None:
+    if _node_keys(cfg, key) is None:
+        return
+    from ..registry import unknown_options
+    from .config import plain_dict
+
+    kind, passed = COMPONENT_NODES[key]
+    node = plain_dict(_lookup(cfg, key))
+    if "name" in node:
+        unknown, known = unknown_options(kind, node["name"], set(node) - {"name"})
+        _refuse(key, unknown, sorted(set(known) - set(passed)) + ["name"])
+
+
+def check_keys(cfg: Any, groups: Iterable[str]) -> None:
+    """Refuse keys that no schema of ``groups`` admits (one :class:`ConfigError` naming key and known keys)."""
+    for group in groups:
+        for key in _SCHEMA_GROUPS.get(group, ()):
+            if key == "trainer":
+                _check_trainer(cfg)
+            elif key in COMPONENT_NODES:
+                _check_component(cfg, key)
+            else:
+                keys = _node_keys(cfg, key)
+                if keys is not None:
+                    _refuse(key, set(keys) - set(SCHEMAS[key]), SCHEMAS[key])
+
+
 def check_config(cfg: Any, groups: Iterable[str]) -> None:
-    """Check the values of ``groups`` (keys of :data:`GROUPS`) that ``cfg`` has; the first bad one
-    raises :class:`ConfigError` (``<key> must be <what>, got <value>``)."""
+    """Check the keys (:func:`check_keys`) and values of ``groups`` (keys of :data:`GROUPS`) that ``cfg``
+    has; the first bad one raises :class:`ConfigError` (``<key> must be <what>, got <value>``)."""
+    groups = list(groups)
+    check_keys(cfg, groups)
     for group in groups:
         for rule in GROUPS[group]:
             value = _lookup(cfg, rule.key)
@@ -190,4 +293,4 @@ def check_config(cfg: Any, groups: Iterable[str]) -> None:
                 check_value(rule, value)
 
 
-__all__ = ["GROUPS", "Rule", "check_config", "check_value"]
+__all__ = ["COMPONENT_NODES", "GROUPS", "Rule", "SCHEMAS", "check_config", "check_keys", "check_value"]

@@ -9,12 +9,15 @@ from typing import Dict, Sequence
 import torch
 from torch import Tensor
 
+from moremouse.baselines import ReconstructionMethod
 
-class EllipsoidBaseline:
+
+class EllipsoidBaseline(ReconstructionMethod):
     """Ellipsoid with semi-axes ``axes`` (scene units: mm / 180; default ≈ a 9 cm × 3.6 cm × 3 cm
     mouse body, long axis along y like the body models) rendered by moremouse's mesh renderer."""
 
     label = "ellipsoid (plug-in)"
+    uses_image = True  # the colour comes from the input image
 
     def __init__(self, axes: Sequence[float] = (0.1, 0.25, 0.085), subdivisions: int = 3,
                  background: Sequence[float] = (1.0, 1.0, 1.0)) -> None:

@@ -1,5 +1,8 @@
 # MAMMAL articulated mouse (140 joints); model_dir null = shared assets mammal_mouse/.
 name: mammal
 model_dir: null
-drop_mouth_interior: true   # 13060 vertices as in MoReMouse (teeth/tongue removed)
+drop_mouth_interior: true   # teeth/tongue removed, as in MoReMouse: 13060 vertices here (body 12878 + two
+                            # 91-vertex eyeballs); the paper reports 13059. Its one-vertex difference is
+                            # unexplained: after the removal no vertex is unreferenced or duplicated, so
+                            # no rule we know drops exactly one more (the paper's model files may differ)
 texture_path: null          # null = procedural dark-fur texture

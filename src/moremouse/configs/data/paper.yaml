@@ -6,7 +6,11 @@ defaults:
   - _self_
 generation:
   source:
-    center: centroid    # `origin` reproduces the paper's placement with a body whose origin is mid-body (MAMMAL)
+    center: origin      # paper: the body model's own origin at the world origin (MAMMAL, paper_full's body,
+                        # reaches 0.50 units from it). With body=procedural use center=centroid: from its
+                        # origin the tail reaches 0.70 units, past the 0.59-unit half-width of the frame
+    color_mapping: remapped  # ours (hue in [0, 0.8], saturation in [0.25, 1]); `paper` = the paper's
+                        # H = PCA1, S = PCA2 over [0, 1], V = 1 (moremouse.data.sources.COLOR_MAPPINGS)
   renderer:
     name: mesh
     soft_silhouette: true   # antialiased silhouettes (soft alpha mask)

@@ -7,16 +7,17 @@ generation:
   source:
     name: mesh_body     # scene_source key
     background: white   # white | black | grey level | [r, g, b]
-    center: centroid    # centroid (vertex mean) | origin (body-model origin, the paper's placement).
+    center: centroid    # ours: centroid (vertex mean) | origin (body-model origin, the paper's placement).
                         # The procedural mesh reaches +0.70 units along +y (tail) from its origin, past
                         # the 0.59-unit half-width of the frame at the origin: the centroid keeps it in view.
-  renderer:
-    name: mesh
+    # color_mapping: remapped  # default (ours); `paper` = H = PCA1, S = PCA2 over [0, 1], V = 1
+  renderer:                 # renderer key (moremouse-list renderer): mesh | gaussians (the mesh splatted
+    name: mesh              # as one flat Gaussian per face); options = its constructor's arguments
     soft_silhouette: false  # the soft AA pass is ~half the CPU render time; paper.yaml turns it on
   num_frames: 3000      # 30 s at 100 fps: first third -> train, last third -> eval (evenly subsampled
                         # below), so train and eval poses come from different stretches of behaviour
   seed: 0               # view-set seeds derive from (seed, frame, set)
-  resolution: 128       # 216 scenes x 8 views at 128 px: ~25 s on 2 cores. 64 px renders make the
+  resolution: 128       # 200 train scenes x 8 views + 48 eval scenes x 4 views at 128 px. 64 px renders make the
                         # zoomed-in input crop a blur (a front view is ~8 px wide) and cost ~1 dB
   radius: 2.22
   fov_deg: 29.86
@@ -26,10 +27,14 @@ generation:
     views_per_scene: 8
     include_poles: true # top-down and bottom-up views
     jitter: 0.0
+    # rig: {name: ring, elevation_deg: 20}  # another `rig` component (moremouse-list rig) instead of the
+    #                     # sphere; it gets radius, fov_deg, resolution, num_views (= views_per_scene), seed,
+    #                     # include_poles and jitter where its signature takes them, its own options override
   eval:
     max_frames: 48      # 144 held-out views. With 16 frames the 95% interval of the model-minus-template
                         # difference over frames was too wide to call either way (PSNR [-0.01, +1.96] dB)
     views: [front, back, left, right]
+    # rig: {name: ...}    # another `rig` component instead of eval4 (gets radius, fov_deg, resolution)
   scenes_per_shard: 25
 # Generation engine: single (default), or lightning (Trainer.predict, one shard per batch, DDP ranks).
 engine:

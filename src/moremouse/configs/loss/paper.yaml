@@ -14,7 +14,9 @@ terms:
     eps: 1.0e-4
   smooth_l1:
     weight: 0.2
-    beta: 1.0                  # not given in the paper; torch's default
+    beta: 0.05                 # ours (the paper gives no β): errors above 0.05 (13/255) are penalised linearly,
+                               # so the term weighs large RGB discrepancies as the paper says. torch's
+                               # β = 1 on RGB in [0, 1] is exactly 0.5·MSE (a second, smaller MSE term)
   depth:
     weight: 0.2
     norm: l1                   # paper does not say L1 or L2; inside the GT mask only

@@ -43,9 +43,11 @@ render_resolution: 128
 rays_per_view: null
 patch_size: 64
 patch_stride: 6
-# reconstruction frame: world = the dense-view scene frame, as in the paper (the network infers
-# the input viewpoint from the image); input_view = the scene rotated so the input camera has
-# rotation I (LRM style; the preprocessing's scale normalisation makes it scale-ambiguous)
+# reconstruction frame (ours: the paper does not say which frame its triplanes live in): world = the
+# dense-view scene frame (the network infers the input viewpoint from the image); input_view = the
+# scene rotated so the input camera has rotation I (LRM style; the preprocessing's scale normalisation
+# makes it scale-ambiguous). The paper's real-data protocol (fixed calibrated cameras, the mouse
+# "centered and aligned across input-output views") implies cameras relative to the input view.
 frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)

@@ -43,8 +43,9 @@ render_resolution: 64
 rays_per_view: null
 patch_size: 32
 patch_stride: 2
-# reconstruction frame: world = the dense-view scene frame, as in the paper; input_view = the
-# scene rotated so the input camera has rotation I (LRM style)
+# reconstruction frame (ours: the paper does not say): world = the dense-view scene frame; input_view
+# = the scene rotated so the input camera has rotation I (LRM style; the paper's real-data protocol,
+# fixed cameras with the mouse "centered and aligned across input-output views", suggests this one)
 frame: world
 # input-camera conditioning: none (paper) or intrinsics (one extra context token from the
 # preprocessed input camera's K, i.e. the preprocessing zoom)

@@ -5,5 +5,5 @@ accelerator: gpu
 devices: -1
 num_nodes: 1
 strategy: ddp
-precision: bf16-mixed
+precision: bf16-mixed      # ours (the paper does not give its precision)
 sync_batchnorm: false

@@ -1,4 +1,4 @@
-# One GPU, bf16 mixed precision (paper runs).
+# One GPU, bf16 mixed precision (for paper-scale runs; the precision itself is ours, the paper does not say).
 defaults:
   - default
 accelerator: gpu

@@ -1,4 +1,5 @@
-"""``GaussianRenderer``: one interface over the torch and gsplat backends (registry key ``gaussians``)."""
+"""``GaussianRenderer``: one interface over the torch and gsplat backends (registry kind ``splatter``, key
+``gaussians``; the ``renderer`` key ``gaussians`` splats meshes through it, :mod:`.mesh_splat`)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ def _check(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, colo
         raise ValueError(f"Gaussians: colors must be (N, C) with N={n}, got {tuple(colors.shape)}")
 
 
-@register("renderer", "gaussians")
+@register("splatter", "gaussians")
 class GaussianRenderer(nn.Module):
     """Differentiable 3D Gaussian splatting.
 
