@@ -7,11 +7,26 @@ Outputs (channel-last, leading dims (B, V, H, W) for full images or (B, V, R) fo
     it matches z-buffer depth maps inside the mask); distance (…,1) = Σ w·t, the same along the
     unit ray; normal (…,3) (only when normals are requested) = Σ w·n with n = -∇σ_raw/|∇σ_raw| by
     autograd, in world coordinates, not renormalised (background 0).
+
+Empty-space skipping and early ray termination (``occupancy``; a speed option, not in the paper,
+on by default): renders without autograd build a per-scene occupancy grid from the field's
+density (:mod:`moremouse.models.occupancy`; the grid of a feed-forward model belongs to its
+input, so it is rebuilt at every call and never goes stale), query the field only at samples in
+occupied cells, and march each ray in rounds of :data:`MARCH_STEP`, then twice as many, … occupied
+samples until its transmittance falls below ``termination``. Skipped samples count as σ = 0, so
+the image differs from the dense render only by the dropped optical depth: σ <
+``occupancy_threshold`` in empty cells (at most ``occupancy_threshold``·2·radius along a ray,
+plus any density finer than the grid that its corners miss) and ``termination`` of transmittance
+behind a stopped ray. Measured on the 48 held-out scenes of the trained tiny model: PSNR of the
+RGB against the dense render ≥ 40 dB (see ``benchmarks/bench_nerf_render.py`` and the README).
+Renders with autograd (training steps) are always dense, so training is unchanged; set
+``occupancy: false`` for the paper's dense renderer everywhere.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import torch
@@ -22,10 +37,20 @@ from torch.utils.checkpoint import checkpoint
 from ..cameras import Cameras
 from ..registry import register
 from .activations import density_activation as get_density_activation
+from .field import NO_GRAD_BLOCK
+from .occupancy import build_occupancy, lookup_cells
 from .rays import composite_weights, ray_sphere_intersect, sample_along_rays
 
 BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
 CameraBatch = Union[Cameras, Sequence[Cameras]]
+#: occupied samples per ray evaluated per marching round of the skipping path
+MARCH_STEP = 4
+#: factor by which the round grows each time (rays still live after a round tend to cross faint
+#: matter, not to stop soon; fewer, larger rounds cost less bookkeeping)
+MARCH_GROWTH = 2
+#: a render builds an occupancy grid only when its (G+1)³ corner queries are at most this share
+#: of the render's own samples per scene (a small render is cheaper dense)
+GRID_BUDGET = 0.5
 
 
 def background_color(bg: Union[str, Sequence[float], Tensor]) -> Tuple[float, float, float]:
@@ -48,13 +73,25 @@ class NeRFRenderer(nn.Module):
         chunk_size: rays per batch element per field call (bounds memory at any resolution);
         normals: render normals by default (costly: one extra backward through the field);
         checkpoint: recompute each chunk in backward (bounds training memory; ignored with normals).
+    Speed options, defaults in brackets (not in the paper, which renders densely; they act on
+    renders without autograd only and change the image within the bound in the module doc):
+        occupancy: skip empty space and stop rays early [true; false = the paper's dense
+            renderer everywhere];
+        occupancy_resolution: grid cells per axis G [None: the triplane width, one cell per
+            texel]; the grid costs (G+1)³ density queries per scene and render call, so a render
+            with fewer than (G+1)³ / :data:`GRID_BUDGET` samples per scene stays dense;
+            occupancy_threshold: σ below which a cell is empty [0.003];
+        occupancy_dilate: cells of margin [1] around cells with σ > occupancy_dilate_threshold
+            [1.0] (surfaces); termination: transmittance below which a ray stops [1e-4].
     Stratified sampling is used in training mode, bin midpoints in eval mode. Samples lie on the
     ray segment inside the sphere (``Cameras.near``/``far`` are not used).
     """
 
     def __init__(self, radius: float = 0.87, num_samples: int = 128, density_bias: float = -1.0,
                  density_activation: str = "trunc_exp", background: Union[str, Sequence[float]] = "white",
-                 chunk_size: int = 8192, normals: bool = False, checkpoint: bool = False):
+                 chunk_size: int = 8192, normals: bool = False, checkpoint: bool = False,
+                 occupancy: bool = True, occupancy_resolution: Optional[int] = None, occupancy_threshold: float = 0.003,
+                 occupancy_dilate: int = 1, occupancy_dilate_threshold: float = 1.0, termination: float = 1e-4):
         super().__init__()
         if num_samples < 1 or chunk_size < 1:
             raise ValueError(f"num_samples and chunk_size must be >= 1, got {num_samples}, {chunk_size}")
@@ -63,13 +100,35 @@ class NeRFRenderer(nn.Module):
         self.activation = get_density_activation(density_activation)
         self.background = background_color(background)
         self.chunk_size, self.normals, self.checkpoint = int(chunk_size), bool(normals), bool(checkpoint)
+        bad_resolution = occupancy_resolution is not None and occupancy_resolution < 1
+        if bad_resolution or occupancy_threshold < 0 or occupancy_dilate < 0 or not 0 <= termination < 1:
+            raise ValueError("need occupancy_resolution >= 1, occupancy_threshold >= 0, occupancy_dilate >= 0 and "
+                             f"0 <= termination < 1; got {occupancy_resolution}, {occupancy_threshold}, "
+                             f"{occupancy_dilate}, {termination}")
+        self.occupancy = bool(occupancy)
+        self.occupancy_resolution = None if occupancy_resolution is None else int(occupancy_resolution)
+        self.occupancy_threshold, self.occupancy_dilate = float(occupancy_threshold), int(occupancy_dilate)
+        self.occupancy_dilate_threshold = float(occupancy_dilate_threshold)
+        self.termination = float(termination)
+
+    def grid_resolution(self, triplanes: Tensor) -> int:
+        """G: ``occupancy_resolution``, else the triplanes' width (one cell per texel)."""
+        return self.occupancy_resolution or int(triplanes.shape[-1])
+
+    def occupancy_grid(self, field: nn.Module, triplanes: Tensor) -> Tensor:
+        """(B, G, G, G) bool occupancy of each scene's density (see :mod:`moremouse.models.occupancy`)."""
+        return build_occupancy(field, triplanes, self.radius, self.grid_resolution(triplanes), self.occupancy_threshold,
+                               self.activation, self.density_bias, self.occupancy_dilate,
+                               self.occupancy_dilate_threshold)
 
     # -- rays -----------------------------------------------------------------------------------
     def render_rays(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor,
                     background: Optional[Sequence[float]] = None, normals: Optional[bool] = None,
-                    stratified: Optional[bool] = None) -> Dict[str, Tensor]:
+                    stratified: Optional[bool] = None, occupancy: Optional[Tensor] = None) -> Dict[str, Tensor]:
         """Render rays of unit direction. origins, dirs: (B, N, 3) -> dict of (B, N, k)
-        (``distance`` instead of ``depth``: camera z needs the cameras, see :meth:`forward`)."""
+        (``distance`` instead of ``depth``: camera z needs the cameras, see :meth:`forward`).
+        ``occupancy`` (B, G, G, G) bool from :meth:`occupancy_grid`: skip empty space and stop rays
+        early (gradients, if any, reach only the evaluated samples and not normals); None: dense."""
         normals = self.normals if normals is None else normals
         stratified = self.training if stratified is None else stratified
         bg = torch.tensor(background_color(self.background if background is None else background),
@@ -77,7 +136,9 @@ class NeRFRenderer(nn.Module):
         t_near, t_far, hit = ray_sphere_intersect(origins, dirs, self.radius)
         t, delta = sample_along_rays(t_near, t_far, self.num_samples, stratified)  # (B, n, S)
         args = (triplanes, origins, dirs, t, delta, hit)
-        if self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
+        if occupancy is not None:
+            out = self._integrate_sparse(field, *args, occupancy, normals)
+        elif self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
             out = checkpoint(self._integrate, field, *args, False, use_reentrant=False)
         else:
             out = self._integrate(field, *args, normals)
@@ -91,28 +152,79 @@ class NeRFRenderer(nn.Module):
 
     def _integrate(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
                    delta: Tensor, hit: Tensor, normals: bool) -> Dict[str, Tensor]:
+        """Dense: every sample of every ray. t, delta (B, n, S); hit (B, n) -> weighted sums (B, n, k)."""
         b, n, s = t.shape
         pts = (origins.unsqueeze(2) + t.unsqueeze(-1) * dirs.unsqueeze(2)).reshape(b, n * s, 3)
-        with torch.enable_grad() if normals else contextlib.nullcontext():
-            if normals:
-                pts = pts.detach().requires_grad_(True)
-            f = field(triplanes, pts, heads=["density", "features"])
-            raw = f["density"].view(b, n, s)
-            grad = None
-            if normals:
-                # create_graph only in training, where normal losses may need to backpropagate
-                (grad,) = torch.autograd.grad(raw.sum(), pts, create_graph=self.training and torch.is_grad_enabled())
-        sigma = self.activation(raw + self.density_bias) * hit.unsqueeze(-1)
-        w = composite_weights(sigma, delta).unsqueeze(-1)  # (B, n, S, 1)
-        out = {
-            "features": (w * f["features"].view(b, n, s, -1)).sum(2),
-            "opacity": w.sum(2),
-            "distance": (w * t.unsqueeze(-1)).sum(2),
-        }
-        if grad is not None:
-            nrm = -F.normalize(grad.view(b, n, s, 3), dim=-1, eps=1e-12)
-            out["normal"] = (w * nrm).sum(2)
+        raw, feats, grad = _query(field, triplanes, pts, normals, create_graph=self.training)
+        sigma = self.activation(raw.view(b, n, s) + self.density_bias) * hit.unsqueeze(-1)
+        return _composite(sigma, delta, t, feats.view(b, n, s, -1), None if grad is None else grad.view(b, n, s, 3))
+
+    def _integrate_sparse(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
+                          delta: Tensor, hit: Tensor, grid: Tensor, normals: bool) -> Dict[str, Tensor]:
+        """As :meth:`_integrate`, querying only samples in occupied cells of ``grid`` (B, G, G, G).
+        Rays with no occupied sample are empty (σ = 0 throughout); the rest march (:meth:`_march`)."""
+        b, n, s = t.shape
+        scale = grid.shape[1] / (2 * self.radius)  # cell coordinates of the samples, without the points
+        cells = torch.addcmul(((origins + self.radius) * scale).unsqueeze(2), t.unsqueeze(-1),
+                              (dirs * scale).unsqueeze(2))  # (B, n, S, 3)
+        occ = lookup_cells(grid, cells) & hit.unsqueeze(-1)  # (B, n, S)
+        rb, rj = occ.any(-1).nonzero(as_tuple=True)  # the A rays that cross an occupied cell
+        rays = (origins[rb, rj], dirs[rb, rj], t[rb, rj])
+        sigma, feats, grads = self._march(field, triplanes, rays, rb, occ[rb, rj], delta[rb, rj], normals)
+        part = _composite(sigma.unsqueeze(0), delta[rb, rj].unsqueeze(0), rays[2].unsqueeze(0),
+                          feats.unsqueeze(0), None if grads is None else grads.unsqueeze(0))
+        out = {}
+        for k, v in part.items():
+            out[k] = v.new_zeros(b, n, v.shape[-1])
+            out[k][rb, rj] = v[0]
         return out
+
+    def _march(self, field: nn.Module, triplanes: Tensor, rays: Tuple[Tensor, Tensor, Tensor], rb: Tensor, occ: Tensor,
+               delta: Tensor, normals: bool) -> Tuple[Tensor, Tensor, Optional[Tensor]]:
+        """March A rays: rays = origins, dirs (A, 3) and t (A, S); rb (A,) batch index
+        (non-decreasing); occ, delta (A, S).
+
+        Each round queries every live ray's next occupied samples in order along the ray: k =
+        :data:`MARCH_STEP` of them, then k·:data:`MARCH_GROWTH`, …; a ray dies when it has no
+        occupied sample left or its optical depth reaches -log(termination). Returns σ (A, S)
+        (0 where not queried), features (A, S, F) and gradients (A, S, 3) or None."""
+        a, s = occ.shape
+        count = occ.sum(-1)
+        order = torch.sort(occ.to(torch.uint8), stable=True, dim=-1, descending=True).indices  # occupied first
+        tau_max = float("inf") if self.termination <= 0 else -math.log(self.termination)
+        tau = delta.new_zeros(a)
+        sigma, feats, grads = delta.new_zeros(a, s), None, None
+        live = torch.arange(a, device=occ.device)
+        lo, step = 0, MARCH_STEP
+        while lo < s:
+            live = live[(count[live] > lo) & (tau[live] < tau_max)]
+            if live.numel() == 0:
+                break
+            cols = order[live, lo:lo + step]
+            ranks = torch.arange(lo, lo + cols.shape[1], device=occ.device)
+            li, kk = (ranks < count[live, None]).nonzero(as_tuple=True)
+            ray, smp = live[li], cols[li, kk]
+            pts = torch.addcmul(rays[0][ray], rays[2][ray, smp].unsqueeze(-1), rays[1][ray])  # (M, 3)
+            raw, f, g = _query_at(field, triplanes, pts, rb[ray], normals)
+            sig = self.activation(raw + self.density_bias).to(sigma)
+            if feats is None:
+                feats = sigma.new_zeros(a, s, f.shape[-1])
+                grads = sigma.new_zeros(a, s, 3) if g is not None else None
+            sigma[ray, smp], feats[ray, smp] = sig, f.to(feats)
+            if grads is not None:
+                grads[ray, smp] = g.to(grads)
+            tau = tau.index_add(0, ray, sig * delta[ray, smp])
+            lo, step = lo + step, step * MARCH_GROWTH
+        if feats is None:  # no occupied sample at all: an empty scene
+            feats = sigma.new_zeros(a, s, self._feature_channels(field, triplanes))
+            grads = sigma.new_zeros(a, s, 3) if normals else None
+        return sigma, feats, grads
+
+    @staticmethod
+    def _feature_channels(field: nn.Module, triplanes: Tensor) -> int:
+        probe = torch.zeros(triplanes.shape[0], 1, 3, dtype=torch.promote_types(triplanes.dtype, torch.float32),
+                            device=triplanes.device)
+        return int(field(triplanes, probe, heads=["features"])["features"].shape[-1])
 
     # -- cameras --------------------------------------------------------------------------------
     def forward(self, field: nn.Module, triplanes: Tensor, cameras: CameraBatch, pixels: Optional[Tensor] = None,
@@ -144,15 +256,68 @@ class NeRFRenderer(nn.Module):
         r = origins.shape[2]
         chunks: List[Dict[str, Tensor]] = []
         flat_o, flat_d = origins.reshape(b, v * r, 3), dirs.reshape(b, v * r, 3)
+        grid = None
+        if self.occupancy and not torch.is_grad_enabled() and \
+                (self.grid_resolution(triplanes) + 1) ** 3 <= GRID_BUDGET * v * r * self.num_samples:
+            grid = self.occupancy_grid(field, triplanes)
         for s in range(0, v * r, self.chunk_size):
             chunks.append(self.render_rays(field, triplanes, flat_o[:, s:s + self.chunk_size],
-                                           flat_d[:, s:s + self.chunk_size], background, normals))
+                                           flat_d[:, s:s + self.chunk_size], background, normals, occupancy=grid))
         out = {k: torch.cat([c[k] for c in chunks], 1).view(b, v, r, -1) for k in chunks[0]}
         out["depth"] = out["distance"] * (dirs * axis.unsqueeze(2)).sum(-1, keepdim=True)
         if pixels is None:
             h, w = cams[0].height, cams[0].width
             out = {k: x.view(b, v, h, w, -1) for k, x in out.items()}
         return out
+
+
+def _query(field: nn.Module, triplanes: Tensor, pts: Tensor, normals: bool,
+           create_graph: bool) -> Tuple[Tensor, Tensor, Optional[Tensor]]:
+    """Field at pts (B, N, 3) -> raw density (B, N, 1), features (B, N, F) and, with ``normals``,
+    ∂raw/∂pts (B, N, 3) (``create_graph`` when autograd is on, for losses on normals). Without
+    autograd on the CPU the points go in blocks of :data:`NO_GRAD_BLOCK` (a wrapper such as the
+    pixel-aligned field then also works on cache-sized tensors)."""
+    grad_on = torch.is_grad_enabled()
+    if not grad_on and not normals and pts.shape[1] > NO_GRAD_BLOCK and pts.device.type == "cpu":
+        parts = [_query(field, triplanes, pts[:, i:i + NO_GRAD_BLOCK], False, False)
+                 for i in range(0, pts.shape[1], NO_GRAD_BLOCK)]
+        return torch.cat([p[0] for p in parts], 1), torch.cat([p[1] for p in parts], 1), None
+    with torch.enable_grad() if normals else contextlib.nullcontext():
+        if normals:
+            pts = pts.detach().requires_grad_(True)
+        f = field(triplanes, pts, heads=["density", "features"])
+        grad = None
+        if normals:
+            (grad,) = torch.autograd.grad(f["density"].sum(), pts, create_graph=create_graph and grad_on)
+    return f["density"], f["features"], grad
+
+
+def _query_at(field: nn.Module, triplanes: Tensor, pts: Tensor, bi: Tensor,
+              normals: bool) -> Tuple[Tensor, Tensor, Optional[Tensor]]:
+    """Field at M points pts (M, 3) of batch elements bi (M,) (non-decreasing) -> raw density
+    (M,), features (M, F), gradients (M, 3) or None. Each batch element's points are packed into
+    one (B, max count, 3) query; the padding (the origin) is evaluated and discarded."""
+    b = triplanes.shape[0]
+    if b == 1:
+        raw, feats, grad = _query(field, triplanes, pts.unsqueeze(0), normals, create_graph=False)
+        return raw[0, :, 0], feats[0], None if grad is None else grad[0]
+    counts = torch.bincount(bi, minlength=b)
+    first = torch.cumsum(counts, 0) - counts
+    slot = torch.arange(bi.numel(), device=bi.device) - first[bi]  # position within its batch row
+    packed = pts.new_zeros(b, int(counts.max()), 3)
+    packed[bi, slot] = pts
+    raw, feats, grad = _query(field, triplanes, packed, normals, create_graph=False)
+    return raw[bi, slot, 0], feats[bi, slot], None if grad is None else grad[bi, slot]
+
+
+def _composite(sigma: Tensor, delta: Tensor, t: Tensor, feats: Tensor, grad: Optional[Tensor]) -> Dict[str, Tensor]:
+    """σ, delta, t (B, n, S), feats (B, n, S, F), grad (B, n, S, 3) or None -> the weighted sums
+    features (B, n, F), opacity, distance (B, n, 1) and normal (B, n, 3) when grad is given."""
+    w = composite_weights(sigma, delta).unsqueeze(-1)  # (B, n, S, 1)
+    out = {"features": (w * feats).sum(2), "opacity": w.sum(2), "distance": (w * t.unsqueeze(-1)).sum(2)}
+    if grad is not None:
+        out["normal"] = (w * -F.normalize(grad, dim=-1, eps=1e-12)).sum(2)
+    return out
 
 
 def _per_batch(cameras: CameraBatch, b: int) -> List[Cameras]:
