@@ -196,6 +196,8 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
     "checkpoint": _CHECKPOINT,
     "stage2.optim": _OPTIM,
     "stage2.checkpoint": _CHECKPOINT,
+    "loss": ("terms",),  # each term: {weight, name?, ...its constructor's arguments} (checked when built)
+    "stage2.loss": ("terms",),
     "data": ("name", "root", "generation", "engine", "shard_range", "sample", "loader"),
     "data.generation": ("source", "renderer", "num_frames", "seed", "resolution", "radius", "fov_deg", "train",
                         "eval", "scenes_per_shard"),
@@ -216,7 +218,8 @@ COMPONENT_NODES: Dict[str, Tuple[str, Tuple[str, ...]]] = {
 }
 
 _SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + list(COMPONENT_NODES),
-                  "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "trainer"]}
+                  "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "loss", "stage2.loss",
+                            "trainer"]}
 
 #: Trainer arguments moremouse sets itself (build_trainer) or reads from another key
 _TRAINER_OWN = {"default_root_dir": "the run folder (hydra.run.dir)", "logger": "logger=csv|tensorboard|wandb|none",
@@ -267,12 +270,29 @@ def _check_component(cfg: Any, key: str) -> None:
         _refuse(key, unknown, sorted(set(known) - set(passed)) + ["name"])
 
 
+def _check_loss_terms(cfg: Any, key: str) -> None:
+    """Each ``{label: {weight, name?, ...}}`` term takes only its loss component's options."""
+    if _node_keys(cfg, key) is None:
+        return
+    from ..registry import unknown_options
+    from .config import plain_dict
+
+    for label, spec in plain_dict(_lookup(cfg, key)).items():
+        if isinstance(spec, dict):
+            opts = set(spec) - {"weight", "name"}
+            unknown, known = unknown_options("loss", spec.get("name", label), opts)
+            _refuse(f"{key}.{label}", unknown, list(known) + ["weight", "name"])
+
+
 def check_keys(cfg: Any, groups: Iterable[str]) -> None:
     """Refuse keys that no schema of ``groups`` admits (one :class:`ConfigError` naming key and known keys)."""
     for group in groups:
         for key in _SCHEMA_GROUPS.get(group, ()):
             if key == "trainer":
                 _check_trainer(cfg)
+            elif key in ("loss", "stage2.loss"):
+                _refuse(key, set(_node_keys(cfg, key) or ()) - set(SCHEMAS[key]), SCHEMAS[key])
+                _check_loss_terms(cfg, f"{key}.terms")
             elif key in COMPONENT_NODES:
                 _check_component(cfg, key)
             else:
