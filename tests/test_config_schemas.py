@@ -17,6 +17,12 @@ def _compose(config, overrides=()):
         return compose(config_name=config, overrides=list(overrides))
 
 
+def test_model_schema_is_the_reconstructors():
+    from moremouse.models.reconstructor import HINT_KEYS
+
+    assert set(SCHEMAS["model"]) == {"encoder", "decoder", "field", "renderer", *HINT_KEYS}
+
+
 def test_eval_schema_is_the_eval_config():
     from moremouse.evaluation.runner import EvalConfig
 
@@ -36,6 +42,10 @@ def test_eval_schema_is_the_eval_config():
     ("+eval.max_scene=3", "eval: unknown key max_scene"),
     ("+stage2.optim.lrr=1", "stage2.optim: unknown key lrr"),
     ("+loss.term={}", "loss: unknown key term; known: terms"),
+    ("+model.render_resolutoin=3", "model: unknown key render_resolutoin; known: decoder"),
+    ("+model.field.widht=3", "model.field: unknown key widht; known: "),
+    ("+model.encoder.pretraind=x", "model.encoder: unknown key pretraind; known: "),
+    ("+stage2.model.renderer.grid_res=3", "stage2.model.renderer: unknown key grid_res; known: "),
     ("+loss.terms.mse.channel=[rgb]", "loss.terms.mse: unknown key channel; known: channels, name, weight"),
     ("+stage2.loss.terms.sdf_sign.kee=x", "stage2.loss.terms.sdf_sign: unknown key kee; known: key, name, weight"),
     ("+trainer.max_step=3", "trainer: unknown key max_step; known: "),
@@ -96,3 +106,20 @@ def test_ckpt_alias_is_deprecated_and_must_agree(capsys):
     assert resolve_ckpt(OmegaConf.create({"ckpt_path": None}), required=False) is None
     with pytest.raises(ConfigError, match="give ckpt_path=PATH"):
         resolve_ckpt(OmegaConf.create({}))
+
+
+def test_train_cli_refuses_a_misspelt_key_before_any_work(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
+    env.pop("HYDRA_FULL_ERROR", None)
+    r = subprocess.run([sys.executable, "-c", "from moremouse.cli.train import main; main()", "experiment=smoke",
+                        "+data.loader.batchsize=2", f"hydra.run.dir={run}"], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, timeout=600)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    (line,) = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert "data.loader: unknown key batchsize; known: batch_size" in line
+    assert not (tmp_path / "cache" / "data").exists()

@@ -196,6 +196,9 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
     "checkpoint": _CHECKPOINT,
     "stage2.optim": _OPTIM,
     "stage2.checkpoint": _CHECKPOINT,
+    # = encoder, decoder, field, renderer + moremouse.models.reconstructor.HINT_KEYS (test_config_schemas)
+    "model": ("encoder", "decoder", "field", "renderer", "render_resolution", "rays_per_view", "patch_size",
+              "patch_stride", "frame", "input_camera", "lift"),
     "loss": ("terms",),  # each term: {weight, name?, ...its constructor's arguments} (checked when built)
     "stage2.loss": ("terms",),
     "data": ("name", "root", "generation", "engine", "shard_range", "sample", "loader"),
@@ -215,11 +218,18 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
 COMPONENT_NODES: Dict[str, Tuple[str, Tuple[str, ...]]] = {
     "data.generation.source": ("scene_source", ("body", "poses", "renderer")),
     "data.generation.renderer": ("renderer", ()),
+    "model.encoder": ("encoder", ()),
+    "model.decoder": ("triplane_decoder", ()),
+    "model.field": ("field", ()),
+    "model.renderer": ("volume_renderer", ()),
+    "stage2.model.renderer": ("volume_renderer", ()),
 }
 
-_SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + list(COMPONENT_NODES),
+_SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + [k for k in COMPONENT_NODES
+                                                                          if k.startswith("data")],
                   "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "loss", "stage2.loss",
-                            "trainer"]}
+                            "trainer", "model", "model.encoder", "model.decoder", "model.field", "model.renderer",
+                            "stage2.model.renderer"]}
 
 #: Trainer arguments moremouse sets itself (build_trainer) or reads from another key
 _TRAINER_OWN = {"default_root_dir": "the run folder (hydra.run.dir)", "logger": "logger=csv|tensorboard|wandb|none",
