@@ -35,7 +35,7 @@ KINDS = (
     "rig",  # camera rigs (sphere, eval4, dannce)
     "renderer",  # mesh renderers: (vertices, faces, cameras, ...) -> images (mesh, gaussians)
     "splatter",  # Gaussian splatting: (means, quats, scales, opacities, colors, cameras) -> images
-    "scene_source",  # what the dense-view dataset renders (mesh body, avatar)
+    "scene_source",  # what the dense-view dataset renders (mesh body)
     "dataset",  # datasets / data modules
     "encoder",  # image encoders (dinov2, vit_tiny)
     "triplane_decoder",  # image tokens -> triplane
