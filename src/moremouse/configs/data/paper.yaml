@@ -13,7 +13,7 @@ generation:
                         # H = PCA1, S = PCA2 over [0, 1], V = 1 (moremouse.data.sources.COLOR_MAPPINGS)
   renderer:
     name: mesh
-    soft_silhouette: true   # antialiased silhouettes (soft alpha mask)
+    soft_silhouette: true   # antialiased silhouettes (soft alpha mask; ours: the paper renders its avatar)
   num_frames: 18000
   resolution: 800
   train:
@@ -25,7 +25,7 @@ generation:
   scenes_per_shard: 16
 sample:
   input_size: null      # the preprocessed input keeps the rendered 800² (DINOv2 resizes to 378²)
-loader:
+loader:                 # ours: the paper gives no batch size
   batch_size: 8
   num_workers: 8
   val_scenes: 16
