@@ -17,8 +17,9 @@ samples until its transmittance falls below ``termination``. Skipped samples cou
 the image differs from the dense render only by the dropped optical depth: σ <
 ``occupancy_threshold`` in empty cells (at most ``occupancy_threshold``·2·radius along a ray,
 plus any density finer than the grid that its corners miss) and ``termination`` of transmittance
-behind a stopped ray. Measured on the 48 held-out scenes of the trained tiny model: PSNR of the
-RGB against the dense render ≥ 40 dB (see ``benchmarks/bench_nerf_render.py`` and the README).
+behind a stopped ray. Measured on the 48 held-out scenes of the trained tiny model (3 views of
+128², 32 samples): PSNR of the RGB against the dense render ≥ 85 dB (target: 40 dB), opacity
+within 0.006, about 3.5× faster on the CPU (``benchmarks/bench_nerf_render.py``).
 Renders with autograd (training steps) are always dense, so training is unchanged; set
 ``occupancy: false`` for the paper's dense renderer everywhere.
 """

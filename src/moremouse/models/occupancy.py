@@ -14,6 +14,12 @@ surfaces, so a surface whose density rises between two corners is kept, without 
 the faint fog a trained field leaves in empty space). Skipping a sample whose σ is below
 ``threshold`` drops at most ``threshold``·δ of optical depth, so at most ``threshold``·2·radius
 along a whole ray; density finer than the grid is bounded only through the corners.
+
+Resolution: the renderer's default is one cell per triplane texel (G = 64 for 64² planes), the
+scale at which the features vary. Measured on the trained tiny (pixel-aligned) model over its 48
+held-out scenes, 3 views each at 32 samples per ray: at G = 64 three of 7.1 M samples with
+σ > 0.1 fell in empty cells (σ ≤ 0.21, at most 0.014 of optical depth dropped along a ray); at
+G = 32 it was 551 samples, σ up to 1.05 and 0.057 of optical depth.
 """
 
 from __future__ import annotations
