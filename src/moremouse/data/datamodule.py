@@ -3,6 +3,9 @@
 
 val = the first ``loader.val_scenes`` eval scenes with fixed views; test = every eval scene; both
 render every held-out view but the input (whatever ``num_target_views`` the training uses).
+train = :class:`ResumableLoader` over :class:`EpochShuffle`: the order is a function of (seed, epoch)
+and the loader's position travels with Lightning checkpoints, so a run resumed mid-epoch (or after
+a kill) trains on what the uninterrupted run would have (tests/test_resume_equivalence.py).
 """
 
 from __future__ import annotations
@@ -11,7 +14,8 @@ from pathlib import Path
 from typing import Any, Dict, Optional
 
 import lightning as L
-from torch.utils.data import DataLoader
+import torch
+from torch.utils.data import DataLoader, Sampler
 
 from ..registry import register
 from .dataset import DenseViewDataset, collate_scenes
@@ -69,9 +73,16 @@ class DenseViewDataModule(L.LightningDataModule):
         self.setup()
         nw = int(self.loader.get("num_workers", 0))
         bs = int(self.loader.get("batch_size", 4))
-        return DataLoader(self.datasets[split], batch_size=bs, shuffle=shuffle,
-                          num_workers=nw, collate_fn=collate_scenes, drop_last=shuffle and len(self.datasets[split]) > bs,
-                          persistent_workers=nw > 0, pin_memory=bool(self.loader.get("pin_memory", False)))
+        data = self.datasets[split]
+        common = dict(batch_size=bs, num_workers=nw, collate_fn=collate_scenes, persistent_workers=nw > 0,
+                      pin_memory=bool(self.loader.get("pin_memory", False)))
+        if not shuffle:
+            return DataLoader(data, shuffle=False, **common)
+        # the order and the loader's worker seeds come from their own generators (seeded by the
+        # run's seed), not from the global RNG stream, so a resumed run draws what the run would have
+        seed = torch.initial_seed()
+        return ResumableLoader(data, sampler=EpochShuffle(len(data), seed), drop_last=len(data) > bs,
+                               generator=torch.Generator().manual_seed(seed), **common)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", True)
@@ -81,3 +92,57 @@ class DenseViewDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return self._loader("test", False)
+
+
+class EpochShuffle(Sampler):
+    """The training order: epoch ``epoch`` visits the scenes in a permutation drawn from a generator
+    seeded by (``seed``, ``epoch``), skipping its first ``start`` samples (set by
+    :class:`ResumableLoader`). Unlike ``shuffle=True`` it draws nothing from the global RNG."""
+
+    def __init__(self, n: int, seed: int) -> None:
+        self.n, self.seed, self.epoch, self.start = int(n), int(seed), 0, 0
+
+    def order(self, epoch: int) -> list:
+        g = torch.Generator().manual_seed((self.seed * 1_000_003 + int(epoch)) % (2 ** 63))
+        return torch.randperm(self.n, generator=g).tolist()
+
+    def __iter__(self):
+        return iter(self.order(self.epoch)[self.start:])
+
+    def __len__(self) -> int:
+        return self.n
+
+
+class ResumableLoader(DataLoader):
+    """The training loader, resumable mid-epoch. It counts its own passes over the data and the
+    samples of the current pass it has handed out; Lightning stores :meth:`state_dict` in every
+    checkpoint and gives it back to :meth:`load_state_dict` before a resumed run iterates, so the
+    resumed run continues the interrupted pass in its order (a plain shuffling loader would start
+    a new permutation there, and the global-RNG draws of the following steps would shift)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._epoch, self._pos = 0, 0
+
+    def _pass_size(self) -> int:
+        n, bs = len(self.sampler), int(self.batch_size)
+        return (n // bs) * bs if self.drop_last else n
+
+    def __iter__(self):
+        sampler = self.sampler
+        if self._pos >= self._pass_size():  # the previous pass is complete
+            self._epoch, self._pos = self._epoch + 1, 0
+        if isinstance(sampler, EpochShuffle):
+            sampler.epoch, sampler.start = self._epoch, self._pos
+        else:  # a sampler Lightning substituted (DDP): no mid-epoch skip
+            self._pos = 0
+        for batch in super().__iter__():
+            self._pos = min(self._pos + int(self.batch_size), self._pass_size())
+            yield batch
+
+    def state_dict(self) -> Dict[str, int]:
+        return {"epoch": self._epoch, "samples": self._pos}
+
+    def load_state_dict(self, state: Dict[str, Any]) -> None:
+        if state:
+            self._epoch, self._pos = int(state["epoch"]), int(state["samples"])
