@@ -36,6 +36,9 @@ renderer:
   chunk_size: 8192
   normals: false
   checkpoint: false
+  occupancy: true      # not in the paper, speed only: renders without grad skip the empty cells of a
+                       # per-render density grid and stop rays at transmittance 1e-4 (image within ~85 dB
+                       # of the dense render, README); false = the dense renderer
 # training hints for the system: validate on whole target views at 64^2; train on one 32x32 patch
 # of pixels 2 apart per 128^2 target view (1024 rays spanning 63 px, about the mouse), so image-space
 # terms (SSIM, LPIPS) apply. rays_per_view: N (with patch_size: null) draws N scattered pixels instead.
