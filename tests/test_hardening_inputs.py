@@ -107,10 +107,13 @@ def test_train_cli_stops_on_a_nonfinite_loss(tmp_path, shared_cache):
     r = cli("train", *SMOKE, "optim.lr=1e30", "checkpoint.every_n_steps=1", "trainer.max_steps=4",
             f"hydra.run.dir={run}", cwd=tmp_path, cache=shared_cache)
     line = assert_one_line(r, "training stopped at step", "non-finite")
-    assert "mse=" in line or "weights non-finite" in line
-    ckpts = list((run / "checkpoints").glob("*.ckpt"))
-    assert all(_finite(p) for p in ckpts)
-    assert all(torch.load(p, weights_only=True)["global_step"] < 4 for p in ckpts)
+    # lr 1e30: the first step's weights are huge but finite, the second step's loss is NaN
+    assert "training stopped at step 1: non-finite loss (" in line and "mse=nan" in line, line
+    assert f"{run / 'checkpoints' / 'last.ckpt'} holds the last finite weights" in line
+    ckpts = {p.name: torch.load(p, weights_only=True) for p in (run / "checkpoints").glob("*.ckpt")}
+    assert set(ckpts) == {"last.ckpt", "step0000001.ckpt"}
+    assert all(c["global_step"] == 1 for c in ckpts.values())
+    assert all(_finite(run / "checkpoints" / name) for name in ckpts)
 
 
 # -- nothing to do -----------------------------------------------------------------------------

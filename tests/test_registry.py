@@ -86,10 +86,29 @@ def test_broken_plugin_is_reported_and_rest_works(monkeypatch):
 
 
 def test_every_kind_listed_by_cli():
+    """Every kind is listed with exactly its registered components (none empty), each with its
+    origin; a heading alone would also pass for a kind that lists nothing."""
     out = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components"], capture_output=True, text=True,
                          check=True).stdout
+    listed, kind = {}, None
+    for line in out.splitlines():
+        assert not line.startswith("plugin "), line  # a plug-in failed to load
+        if not line.startswith(" "):
+            kind = line.rstrip(":")
+            assert line.endswith(":") and kind not in listed, line
+            listed[kind] = {}
+        elif line.strip() != "(none)":
+            name, origin = line.split()[:2]
+            listed[kind][name] = origin.strip("[]")
+    assert sorted(listed) == sorted(KINDS)
     for kind in KINDS:
-        assert f"{kind}:" in out
+        assert listed[kind], f"kind {kind!r} lists no component"
+        assert sorted(listed[kind]) == REGISTRY.keys(kind), kind
+        assert all(o == "builtin" or o.startswith("plugin:") for o in listed[kind].values()), listed[kind]
+    # one kind on its own: one "name<TAB>origin" line per component, in order
+    one = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components", "loss"], capture_output=True,
+                         text=True, check=True).stdout.splitlines()
+    assert one == [f"{k}\t{listed['loss'][k]}" for k in sorted(listed["loss"])] and len(one) >= 5
 
 
 def test_load_leaves_heavy_dependencies_unimported():

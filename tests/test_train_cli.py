@@ -20,6 +20,22 @@ def _train(tmp_path, run_dir, *overrides, cache=None):
     return r
 
 
+def _md_rows(md, header):
+    """{first cell: other cells} of the first Markdown table after the line starting with ``header``."""
+    lines = md[md.index(header):].splitlines()[2:]
+    rows = {}
+    for line in lines:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        rows[cells[0]] = cells[1:]
+    return rows
+
+
+def _cell(text):
+    return float(text.strip("*"))
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory, shared_cache):
     tmp = tmp_path_factory.mktemp("train")
@@ -39,9 +55,17 @@ def test_outputs(smoke_run):
     assert summary["lpips"] is None and "alexnet" in summary["lpips_reason"].lower()
     assert summary["psnr"] > 0 and 0 <= summary["iou"] <= 1
     md = (run / "eval" / "summary.md").read_text()
-    assert "| moremouse |" in md and "| template |" in md and "| mean_target |" in md
+    results = json.loads((run / "eval" / "all_methods.json").read_text())
+    # the results table holds every method with the numbers of all_methods.json (not only its labels)
+    table = _md_rows(md, "| Method | PSNR")
+    assert list(table) == ["moremouse", "moremouse_nerf", "template", "mean_target"]
+    for method, cells in table.items():
+        assert abs(_cell(cells[0]) - results[method]["psnr"]) < 1e-3 and 0 <= _cell(cells[3]) <= 1, (method, cells)
     # the model is also scored with a blank and a shuffled input; the flags are booleans
-    assert "## Input controls" in md and "| blank input |" in md and "| shuffled input |" in md
+    controls = _md_rows(md.split("## Input controls", 1)[1], "| Method | PSNR")
+    assert list(controls) == ["real input", "blank input", "shuffled input"]
+    assert abs(_cell(controls["real input"][0]) - results["moremouse"]["psnr"]) < 1e-3
+    assert all(_cell(c[0]) > 0 for c in controls.values())
     assert set(summary["input_blind"]) == {"blank", "shuffled"}
     assert all(isinstance(v, bool) for v in summary["input_blind"].values())
     assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
