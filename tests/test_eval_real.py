@@ -253,7 +253,19 @@ def test_cli_end_to_end(real_root, tiny_ckpt, tmp_path):
     saved = json.loads((tmp_path / "ev" / "real_frame.json").read_text())
     assert saved["checkpoint"] == str(tiny_ckpt) and len(saved["views"]) == 6
     assert saved["preprocess"]["sources"]["input_size"] == "default"  # no run config beside this checkpoint
-    assert "| mean |" in r.stdout
+    md = (tmp_path / "ev" / "real_frame.md").read_text()
+    assert md.strip() in r.stdout  # the printed report is the written one
+    # the mean row carries the summary's numbers (a bare '| mean |' would pass with empty cells)
+    mean_row = [ln for ln in md.splitlines() if ln.startswith("| mean |")]
+    assert len(mean_row) == 1
+    cells = [c.strip() for c in mean_row[0].strip("|").split("|")][1:6]
+    s = saved["summary"]
+    expected = [s[k] for k in ("iou_input_cam", "iou_other_cams", "blank_iou_input_cam", "blank_iou_other_cams",
+                               "iou_vs_blank")]
+    assert [float(c) for c in cells] == pytest.approx(expected, abs=5e-5) and all(0 <= x <= 1 for x in expected)
+    for v in saved["views"]:  # one row per input view, with its IoU
+        row = [ln for ln in md.splitlines() if ln.startswith(f"| {v['input_view']} ({v['camera']}) |")]
+        assert len(row) == 1 and float(row[0].split("|")[2]) == pytest.approx(v["iou_input_cam"], abs=5e-5)
 
 
 @pytest.mark.slow
