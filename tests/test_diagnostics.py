@@ -90,8 +90,9 @@ def test_every_measurement_has_its_keys_and_finite_values(summary):
     groups = summary["gradients"]["groups"]
     expected = {g for g, _ in MODULE_GROUPS} - {"lifter", "camera_token"}
     assert expected <= set(groups) and summary["gradients"]["batch_size"] == 2
-    assert all(g["grad_norm"] >= 0 and g["weight_norm"] > 0 for g in groups.values())
-    assert groups["field_heads"]["grad_norm"] > 0 and groups["decoder_cross_attention"]["grad_norm"] > 0
+    # every group gets a gradient from the loss (a norm is >= 0 anyway: > 0 is the check)
+    assert {g: v["grad_norm"] for g, v in groups.items() if not v["grad_norm"] > 0} == {}
+    assert all(v["weight_norm"] > 0 for v in groups.values())
     blocks = summary["cross_attention"]["blocks"]
     assert [b["block"] for b in blocks] == [0, 1]
     assert all(b["output_over_residual"] > 0 and b["real_vs_blank"] > 0 for b in blocks)
