@@ -48,8 +48,12 @@ def test_outputs(smoke_run):
     _, run = smoke_run
     assert (run / "checkpoints" / "last.ckpt").is_file()
     rows = list(csv.DictReader(open(run / "csv" / "version_0" / "metrics.csv")))
-    assert any(r.get("train/loss") for r in rows)
-    assert list((run / "val_images").glob("*.png"))
+    losses = {int(r["step"]): float(r["train/loss"]) for r in rows if r.get("train/loss")}
+    assert sorted(losses) == [0, 1, 2] and all(0 < v < 10 for v in losses.values()), losses  # every step logged
+    val = [float(r["val/psnr"]) for r in rows if r.get("val/psnr")]
+    assert len(val) == 1 and val[0] > 5  # one validation (val_check_interval 2 of 3 steps)
+    assert sorted(p.name for p in (run / "val_images").glob("*.png")) == ["val_step0000002.png"]
+    assert sorted(p.name for p in (run / "stage2" / "val_images").glob("*.png")) == ["val_step0000002.png"]
     summary = json.loads((run / "eval" / "summary.json").read_text())
     assert {"psnr", "ssim", "lpips", "iou"} <= set(summary)
     assert summary["lpips"] is None and "alexnet" in summary["lpips_reason"].lower()
