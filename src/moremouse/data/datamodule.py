@@ -96,8 +96,9 @@ class DenseViewDataModule(L.LightningDataModule):
 
 class EpochShuffle(Sampler):
     """The training order: epoch ``epoch`` visits the scenes in a permutation drawn from a generator
-    seeded by (``seed``, ``epoch``), skipping its first ``start`` samples (set by
-    :class:`ResumableLoader`). Unlike ``shuffle=True`` it draws nothing from the global RNG."""
+    seeded by (``seed``, ``epoch``), skipping its first ``start`` samples (both set by
+    :class:`ResumableLoader` before each pass). Unlike ``shuffle=True`` it draws nothing from the
+    global RNG."""
 
     def __init__(self, n: int, seed: int) -> None:
         self.n, self.seed, self.epoch, self.start = int(n), int(seed), 0, 0
@@ -107,7 +108,11 @@ class EpochShuffle(Sampler):
         return torch.randperm(self.n, generator=g).tolist()
 
     def __iter__(self):
-        return iter(self.order(self.epoch)[self.start:])
+        # each pass moves to the next epoch: under DDP Lightning wraps this sampler (its
+        # DistributedSamplerWrapper iterates it once per epoch), and ResumableLoader does not set it
+        order = self.order(self.epoch)[self.start:]
+        self.epoch, self.start = self.epoch + 1, 0
+        return iter(order)
 
     def __len__(self) -> int:
         return self.n
