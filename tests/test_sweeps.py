@@ -68,7 +68,7 @@ def test_paper_config_shapes():
     assert cfg.optim.lr == 1.0e-5 and cfg.optim.warmup_steps == 3000
     lw = {k: v.weight for k, v in cfg.loss.terms.items()}
     assert lw == {"mse": 1.0, "lpips": 1.0, "mask_bce": 0.3, "smooth_l1": 0.2, "depth": 0.2}
-    assert cfg.trainer.strategy == "ddp"
+    assert cfg.trainer.strategy == "ddp_find_unused_parameters_true"  # stage 1 leaves the deformation head unused
     assert cfg.body.name == "mammal"
 
 

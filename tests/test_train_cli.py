@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -144,8 +145,9 @@ def test_bad_override_is_one_clear_error(tmp_path):
 
 def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
     tmp, run = smoke_run
-    roots = list((shared_cache / "data").glob("dense_view-*"))
-    assert len(roots) == 1
+    # the dataset this run trained on (other tests add datasets of other settings to the shared cache)
+    roots = [Path(json.loads((run / "eval" / "summary.json").read_text())["notes"]["data"])]
+    assert roots[0].parent == shared_cache / "data" and roots[0].is_dir()
     env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))
     out = tmp / "eval_cli"
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", f"ckpt={run / 'checkpoints' / 'last.ckpt'}",
@@ -156,3 +158,14 @@ def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
     rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
     assert set(rows) == {"moremouse", "template", "mean_target"}
     assert json.loads((out / "summary.json").read_text())["psnr"] == pytest.approx(float(rows["moremouse"]["psnr"]))
+
+
+def test_ddp_two_cpu_processes_train_both_stages(tmp_path, shared_cache):
+    """`trainer=ddp` (the paper experiments' strategy) on 2 CPU processes: stage 1 leaves the
+    deformation head unused, which plain DDP refused at step 2."""
+    run = tmp_path / "ddp"
+    _train(tmp_path, run, "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32",
+           "trainer.max_steps=3", "trainer.check_val_every_n_epoch=null", "stage2.trainer.max_steps=2",
+           "final_eval=false", cache=shared_cache)
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 3
+    assert torch.load(run / "stage2" / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 2
