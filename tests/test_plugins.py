@@ -24,6 +24,12 @@ def _env(extra):
     return env
 
 
+def _run_with_plugin(code: str, site) -> None:
+    """Run ``code`` in a fresh interpreter that sees the installed plug-in; it must exit 0."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(site))
+    assert out.returncode == 0, out.stderr[-2000:]
+
+
 def test_plugin_listed(plugin_site):
     out = subprocess.run([sys.executable, "-m", "moremouse.cli.list_components", "rig"], capture_output=True,
                          text=True, env=_env(plugin_site), check=True).stdout
@@ -38,8 +44,7 @@ def test_plugin_component_builds(plugin_site):
     code = ("from moremouse.registry import build; c = build('rig', 'ring', num_views=5, resolution=16); "
             "import torch; z = c.world_to_camera(torch.zeros(1, 3))[:, 0, 2]; "
             "assert len(c) == 5 and torch.allclose(z, torch.full((5,), 2.22)), z; print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
-    assert out.returncode == 0, out.stderr
+    _run_with_plugin(code, plugin_site)
 
 
 def test_plugin_baseline_predicts(plugin_site):
@@ -50,8 +55,7 @@ def test_plugin_baseline_predicts(plugin_site):
             "assert out['rgb'].shape == (4, 32, 32, 3) and out['mask'].shape == (4, 32, 32, 1); "
             "fg = out['mask'][..., 0] > 0.999; assert fg.any() and torch.allclose(out['rgb'][fg], torch.tensor(0.1), atol=1e-4); "
             "print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
-    assert out.returncode == 0, out.stderr[-2000:]
+    _run_with_plugin(code, plugin_site)
 
 
 def test_plugin_rig_is_usable_by_key_in_the_dataset_config(plugin_site):
@@ -64,5 +68,4 @@ def test_plugin_rig_is_usable_by_key_in_the_dataset_config(plugin_site):
             "assert not REGISTRY.plugin_failures, REGISTRY.plugin_failures; "
             "from moremouse.baselines import ReconstructionMethod; "
             "assert issubclass(REGISTRY.find('baseline', 'ellipsoid'), ReconstructionMethod); print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(plugin_site))
-    assert out.returncode == 0, out.stderr[-2000:]
+    _run_with_plugin(code, plugin_site)
