@@ -36,7 +36,7 @@ camera:                     # the input camera (scene frame: z up, animal at the
   view: null                # ... and the camera's name in it
   subject_height_mm: 30.0   # calibrated: the animal's centre is on the mask-centroid ray at this height above z = 0
 mesh:
-  resolution: 128           # marching-cubes lattice per axis (paper: 256)
+  resolution: 128           # marching-cubes lattice per axis (ours; the paper's DMTet isosurface is 256³)
   coarse: 48                # coarse-to-fine pre-pass lattice (null = query every fine sample)
   level: 10.0               # density σ of the surface (per scene unit; σ = 10 over 12.5 mm absorbs half the light)
   bound: null               # cube half-size; null = the renderer's sampling radius (0.87)

@@ -126,16 +126,10 @@ class DMTetRenderer(nn.Module):
                 band[i, cross_tets[i].reshape(-1)] = True
             band[:, grid.centre] = True
             band[:, grid.boundary] = True
-        counts = band.sum(1)
-        n = int(counts.max())
-        idx = torch.zeros(b, n, dtype=torch.long, device=s0.device)
-        for i in range(b):
-            idx[i, :int(counts[i])] = band[i].nonzero().squeeze(1)
-        valid = torch.arange(n, device=s0.device)[None] < counts[:, None]  # (B,n) padding mask
+        idx, valid = masked_indices(band)
         heads = [self.sdf_source] + (["deformation"] if self.deformation_fraction > 0 else [])
-        out = field(triplanes, torch.gather(pts, 1, idx.unsqueeze(-1).expand(-1, -1, 3)).to(triplanes.dtype), heads=heads)
-        sb = out[self.sdf_source][..., 0].float() + self.sdf_bias
-        s = s0.scatter(1, idx, torch.where(valid, sb, torch.gather(s0, 1, idx)))
+        out = field(triplanes, _gather_points(pts, idx).to(triplanes.dtype), heads=heads)
+        s = _scatter_valid(s0, idx, valid, out[self.sdf_source][..., 0].float() + self.sdf_bias)
         verts = pts.float()
         if "deformation" in out:
             scale = float(getattr(getattr(field, "field", field), "deformation_scale", 1.0)) or 1.0
@@ -167,16 +161,9 @@ class DMTetRenderer(nn.Module):
         fine = F.interpolate(cells.float(), scale_factor=2, mode="nearest")  # (B,1,r,r,r) per fine cell
         fine = F.max_pool3d(F.pad(fine, (1, 1, 1, 1, 1, 1)), 2, stride=1) > 0  # (B,1,n1,n1,n1) vertices
         s = F.interpolate(sc, size=(n1, n1, n1), mode="trilinear", align_corners=True).view(b, -1)
-        mask = fine.view(b, -1)
-        counts = mask.sum(1)
-        m = int(counts.max())
-        if m:
-            idx = torch.zeros(b, m, dtype=torch.long, device=pts.device)
-            for i in range(b):
-                idx[i, :int(counts[i])] = mask[i].nonzero().squeeze(1)
-            vals = self._query_s(field, triplanes, torch.gather(pts, 1, idx.unsqueeze(-1).expand(-1, -1, 3)))
-            valid = torch.arange(m, device=pts.device)[None] < counts[:, None]
-            s = s.scatter(1, idx, torch.where(valid, vals, torch.gather(s, 1, idx)))
+        idx, valid = masked_indices(fine.view(b, -1))
+        if idx.shape[1]:
+            s = _scatter_valid(s, idx, valid, self._query_s(field, triplanes, _gather_points(pts, idx)))
         return s
 
     def _regularisers(self, s: Tensor, verts: Tensor, band: Tensor, grid: _Grid, faces: List[Tensor],
@@ -281,18 +268,15 @@ class DMTetRenderer(nn.Module):
         b = len(geo)
         alpha = torch.stack([g["alpha"] for g in geo])  # (B,V,H,W,1)
         xyz = torch.stack([g["xyz"] for g in geo])
-        covered = alpha[..., 0] > 1e-4
-        counts = covered.flatten(1).sum(1)
-        n = max(int(counts.max()), 1)
-        pts = xyz.new_zeros(b, n, 3)
-        for i in range(b):
-            pts[i, :int(counts[i])] = xyz[i][covered[i]]
+        idx, valid = masked_indices(alpha[..., 0].flatten(1) > 1e-4)  # covered pixels of each scene
+        if idx.shape[1] == 0:  # nothing covered: one padding query keeps the field's output width known
+            idx, valid = idx.new_zeros(b, 1), valid.new_zeros(b, 1)
+        pts = _gather_points(xyz.reshape(b, -1, 3), idx)
         feats = field(triplanes, pts.to(triplanes.dtype), heads=["features"])["features"].float()
         c = feats.shape[-1]
-        img = alpha.new_zeros(*alpha.shape[:-1], c)
-        rows = [img[i].masked_scatter(covered[i].unsqueeze(-1).expand(*covered[i].shape, c), feats[i, :int(counts[i])])
-                for i in range(b)]
-        img = torch.stack(rows) * alpha
+        flat = alpha.new_zeros(b, alpha[..., 0].numel() // b, c)
+        flat = flat.scatter(1, idx.unsqueeze(-1).expand(-1, -1, c), feats * valid.unsqueeze(-1))
+        img = flat.view(*alpha.shape[:-1], c) * alpha
         out = {"rgb": img[..., :3] + (1 - alpha) * bg, "opacity": alpha,
                "depth": torch.stack([g["depth"] for g in geo]),
                "normal": torch.stack([g["normal"] for g in geo])}
@@ -300,6 +284,25 @@ class DMTetRenderer(nn.Module):
             emb_bg = bg if c == 6 else bg.new_zeros(1)
             out["embedding"] = img[..., 3:] + (1 - alpha) * emb_bg
         return out
+
+
+def masked_indices(mask: Tensor) -> Tuple[Tensor, Tensor]:
+    """mask (B,N) bool -> idx (B,n) long: each row's True positions in order, padded (with
+    positions of False entries) to the longest row's count n; valid (B,n) bool: not padding."""
+    counts = mask.sum(1)
+    n = int(counts.max()) if mask.numel() else 0
+    idx = torch.argsort((~mask).to(torch.int8), dim=1, stable=True)[:, :n]
+    return idx, torch.arange(n, device=mask.device)[None] < counts[:, None]
+
+
+def _gather_points(pts: Tensor, idx: Tensor) -> Tensor:
+    """pts (B,N,3), idx (B,n) -> (B,n,3)."""
+    return torch.gather(pts, 1, idx.unsqueeze(-1).expand(-1, -1, pts.shape[-1]))
+
+
+def _scatter_valid(values: Tensor, idx: Tensor, valid: Tensor, new: Tensor) -> Tensor:
+    """``values`` (B,N) with ``new`` (B,n) written at ``idx`` where ``valid`` (padding keeps the old value)."""
+    return values.scatter(1, idx, torch.where(valid, new, torch.gather(values, 1, idx)))
 
 
 def _normal_consistency(verts: Tensor, faces: Tensor) -> Tensor:

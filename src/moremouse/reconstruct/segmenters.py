@@ -18,6 +18,8 @@ dark-animal-on-a-light-floor colour prior). The weighted ``sam`` and ``rembg`` k
 
 from __future__ import annotations
 
+import abc
+
 from typing import Iterable, List, Optional, Sequence
 
 import numpy as np
@@ -26,7 +28,7 @@ from ..errors import ConfigError, InputError
 from ..registry import register
 
 
-class Segmenter:
+class Segmenter(abc.ABC):
     """Base class: see the module docstring for the ``fit`` / ``__call__`` protocol."""
 
     #: True: ``fit(frames)`` must see the whole input first (background models)
@@ -37,8 +39,9 @@ class Segmenter:
     def fit(self, frames: Iterable[np.ndarray]) -> "Segmenter":
         return self
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        """(H,W,3) uint8 RGB -> (H,W) float32 mask in [0,1]."""
 
 
 # -- mask clean-up ---------------------------------------------------------------------------------
