@@ -67,13 +67,62 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     else:
         root, _ = ensure_dataset(cfg.data, cfg.body, cfg.pose_prior, str(cfg.paths.data_dir))
     methods = build_methods(cfg, context=context)
+    eval_cfg = EvalConfig.from_any(cfg.eval)
     with torch.no_grad():
-        results = evaluate_methods(methods, str(root), EvalConfig.from_any(cfg.eval), out_dir=out)
+        results = evaluate_methods(methods, str(root), eval_cfg, out_dir=out)
     main = next(iter(methods))
     paths = write_evaluation(results, out, main, {"data": str(root), "methods": ", ".join(methods)})
     print(paths["md"].read_text())
+    sets = {"synthetic": results}
+    real = run_real_set(cfg, methods, eval_cfg, out / "real", main)
+    if real is not None:
+        sets["real"] = real
+    from ..evaluation.tables import write_paper_tables
+
+    paths.update(write_paper_tables(out, sets))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return results
+
+
+def run_real_set(cfg: DictConfig, methods: Dict[str, Any], eval_cfg: Any, out: Path, main: str) -> Optional[Dict]:
+    """The real-data protocol (``real`` node) with the same methods; None when disabled or, with
+    ``real.capture`` null, when the real assets are absent (one warning)."""
+    import torch
+
+    from ..evaluation import write_evaluation
+    from ..evaluation.capture_eval import describe, evaluate_capture
+    from ..evaluation.capture_set import CaptureEvalConfig, CaptureEvalSet
+
+    rc = CaptureEvalConfig.from_any(cfg.get("real"))
+    if not rc.enabled:
+        return None
+    capture = rc.capture
+    if capture is None:
+        try:
+            capture = str(frame0_capture(cfg))
+        except InputNotFoundError as exc:
+            log.warning("real-data evaluation skipped: %s", exc)
+            return None
+    elif not Path(capture).is_dir():
+        raise InputNotFoundError(f"real.capture {capture} is not a folder (a capture: docs/capture_format.md)")
+    size = eval_cfg.input_size or [cfg.data.generation.resolution] * 2
+    ds = CaptureEvalSet(capture, rc, eval_cfg.input_fraction, size, cfg.data.generation.source.get("background", "white"),
+                        cfg.paths.get("assets_dir"))
+    with torch.no_grad():
+        res = evaluate_capture(methods, ds, eval_cfg.lpips_trunk, eval_cfg.allow_random_lpips_trunk, rc.controls,
+                               eval_cfg.control_methods, out_dir=out, preview_items=rc.preview_items)
+    write_evaluation(res, out, main, {**{k: str(v) for k, v in describe(ds).items()}, **rc.extra})
+    print((out / "summary.md").read_text())
+    return res
+
+
+def frame0_capture(cfg: DictConfig) -> Path:
+    """markerless_mouse_1 frame 0 as a capture in the user cache (imported once from the assets)."""
+    from ..capture.real import import_frame0_real
+    from ..evaluation.real_scene import resolve_assets
+
+    assets = resolve_assets(cfg.paths.get("assets_dir"))
+    return import_frame0_real(Path(cfg.paths.cache_dir) / "captures" / "markerless_mouse_1_frame0", assets)
 
 
 #: console-script entry point (Hydra main over configs/eval.yaml)

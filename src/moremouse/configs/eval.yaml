@@ -17,6 +17,22 @@ methods:            # label -> {name: <baseline registry key>, ...constructor ar
   mean_target:      # per camera, the mean ground truth of training frames: the best constant prediction
     name: mean_target
     num_frames: 64  # training frames averaged (evenly spread); null = all
+real:               # the real-data protocol (paper Table A1) on a calibrated multi-view capture
+  enabled: true     # false: synthetic held-out set only. With capture null and no real assets it is skipped (one warning)
+  capture: null     # capture folder (docs/capture_format.md); null = markerless_mouse_1 frame 0 from the real assets,
+                    # imported into the user cache (6 views, masks = the MAMMAL fit projected through the DANNCE calibration)
+  frames: null      # frame numbers; null = every complete frame
+  cameras: null     # camera names or indices; null = all
+  max_items: null   # (frame, input camera) items scored; null = all
+  segmenter: null   # {name: <segmenter key>, ...} to segment the images; null = the capture's own masks
+  resolution: 128   # side of the mouse-centred target crops (methods render straight into the crop cameras)
+  crop_fraction: 0.75 # mask bounding extent / crop side (the inputs' normalisation)
+  placement: auto   # capture world -> scene frame: params (inverse global pose) | fit_axis (from fitted MAMMAL
+                    # vertices) | none (capture axes) | auto (the first the frame supports)
+  canonical: body_axis # fit_axis: body_axis (heading + pitch) | heading (yaw only)
+  controls: true    # blank and shuffled inputs for the methods that read their image
+  preview_items: 6  # items in qualitative.png
+  extra: {}         # recorded with the results
 data_root: null     # an existing dense-view dataset folder; null = the `data` config (generated if absent)
 out: null           # null = the Hydra run dir
 overwrite: false    # true: write into a non-empty `out` (replacing its results); false refuses it

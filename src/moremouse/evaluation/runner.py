@@ -21,9 +21,12 @@ from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..errors import ConfigError
 from ..perceptual import lpips_or_reason
 from ..data.targets import resize_targets
+from ..metrics.embedding import EMBEDDING_KEYS
+from ..metrics.image import METRIC_KEYS
 from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
                        write_per_view_csv, write_results_table, write_summary_json)
 from ..utils.images import save_png, tile_grid
+from .embedding_scores import EmbeddingSuite, LazyEmbeddingScorer
 from .control_report import controls_markdown, flagged_methods, summarize_controls
 from .controls import CONTROLS, ControlInput, control_inputs, uses_image
 
@@ -52,6 +55,9 @@ class EvalConfig:
     controls: bool = True
     # methods that get the controls (None = every method that reads its image)
     control_methods: Optional[List[str]] = None
+    # embedding scores (:mod:`moremouse.metrics.embedding`) of methods that render an embedding:
+    # PSNR inside the ground-truth mask and the correspondence error in mm
+    embedding_scores: bool = True
 
     def __post_init__(self) -> None:  # zero sizes gave singular matrices deep inside the evaluation
         from ..utils.config_checks import check_config
@@ -71,10 +77,9 @@ class EvalConfig:
 
 def _scene_views(ds: DenseViewDataset, sample: Mapping[str, Any], cfg: EvalConfig) -> Tuple[Cameras, Tensor, Tensor]:
     """A sample's target cameras, ground-truth RGB (at ``cfg.resolution``) and visual-hull masks."""
-    cams = cameras_from_sample(sample, "target")
+    cams = target_cameras(sample, cfg)
     target_rgb = sample["target_rgb"]
     if cfg.resolution is not None:
-        cams = cams.resized(int(cfg.resolution), int(cfg.resolution))
         target_rgb = resize_targets({"target_rgb": target_rgb[None], "target_mask": sample["target_mask"][None]},
                                     int(cfg.resolution))["rgb"][0]
     scene = int(sample["scene"])
@@ -84,9 +89,58 @@ def _scene_views(ds: DenseViewDataset, sample: Mapping[str, Any], cfg: EvalConfi
     return cams, target_rgb, render_hull_masks(hull, cams, step=cfg.hull_step)
 
 
+def _embedding_scores(lazy: LazyEmbeddingScorer, sample: Mapping[str, Any], cams: Cameras, pred: Mapping[str, Tensor],
+                      cfg: EvalConfig) -> Optional[Dict[str, Tensor]]:
+    """Embedding scores of one prediction (None when the method renders no embedding)."""
+    if "embedding" not in pred or "target_embedding" not in sample:
+        return None
+    scorer = lazy.get()
+    if scorer is None:
+        return None
+    t = resize_targets({"target_embedding": sample["target_embedding"][None], "target_mask": sample["target_mask"][None]},
+                       cams.height)
+    return scorer.score(int(sample["frame"]), cams, pred["embedding"], t["embedding"][0], t["mask"][0])
+
+
 def _real_input(sample: Mapping[str, Any]) -> ControlInput:
     camera = cameras_from_sample(sample, "input", preprocessed=True)
     return ControlInput(sample["input_rgb"], sample["input_mask"], camera, int(sample["scene"]))
+
+
+def target_cameras(sample: Mapping[str, Any], cfg: EvalConfig) -> Cameras:
+    """The V cameras a sample's methods render (at ``cfg.resolution`` when set)."""
+    cams = cameras_from_sample(sample, "target")
+    return cams if cfg.resolution is None else cams.resized(int(cfg.resolution), int(cfg.resolution))
+
+
+def eval_dataset(data_root: str, cfg: EvalConfig) -> Tuple[DenseViewDataset, int]:
+    """The evaluation split as every method sees it (each scene's input view drawn from ``cfg.seed``,
+    inputs preprocessed with ``cfg.input_fraction`` / ``cfg.input_size``) and the number of scenes
+    evaluated (``cfg.max_scenes``); :mod:`.export` writes the same inputs for external methods."""
+    ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
+                          seed=cfg.seed, input_fraction=cfg.input_fraction,
+                          input_size=cfg.input_size)
+    n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
+    if n < 1:  # empty tables with exit status 0 would read as a result
+        raise ConfigError(f"nothing to evaluate: eval.max_scenes={cfg.max_scenes!r} and the eval split of {data_root} "
+                          f"has {len(ds)} scene(s); give eval.max_scenes >= 1 (or null for all)")
+    return ds, n
+
+
+#: why a method without ``supports_controls`` (renders made elsewhere) has no input controls
+CONTROLS_NOT_AVAILABLE = "controls not available (renders made elsewhere from the real inputs only)"
+
+
+def controls_available(method: Any) -> bool:
+    """Whether the blank / shuffled input controls can be run for ``method`` (``supports_controls``)."""
+    return bool(getattr(method, "supports_controls", True))
+
+
+def predict_kwargs(method: Any, sample: Mapping[str, Any]) -> Dict[str, Any]:
+    """``scene`` (dataset scene index) and ``target_views`` for methods with ``needs_scene``, else {}."""
+    if not getattr(method, "needs_scene", False):
+        return {}
+    return {"scene": int(sample["scene"]), "target_views": [int(v) for v in sample["target_views"]]}
 
 
 def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig, out_dir: Optional[Path] = None,
@@ -100,22 +154,18 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     with per_view}``, the same views scored with the control inputs of :mod:`.controls`. Writes a
     qualitative grid to ``out_dir/qualitative.png``.
     """
-    ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
-                          seed=cfg.seed, input_fraction=cfg.input_fraction,
-                          input_size=cfg.input_size)
-    n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
-    if n < 1:  # empty tables with exit status 0 would read as a result
-        raise ConfigError(f"nothing to evaluate: eval.max_scenes={cfg.max_scenes!r} and the eval split of {data_root} "
-                          f"has {len(ds)} scene(s); give eval.max_scenes >= 1 (or null for all)")
+    ds, n = eval_dataset(data_root, cfg)
     handle, lpips_status = lpips_or_reason(cfg.lpips_trunk, cfg.allow_random_lpips_trunk)
     if handle is None:
         log.warning("LPIPS not computed: %s", lpips_status)
-    controlled = [name for name, m in methods.items() if cfg.controls and uses_image(m)
+    controlled = [name for name, m in methods.items() if cfg.controls and uses_image(m) and controls_available(m)
                   and (cfg.control_methods is None or name in cfg.control_methods)]
     if controlled and n < 2:
         log.warning("input controls: %d evaluated scene(s); the shuffled control is the scene's own input", n)
     runs = [(name, None) for name in methods] + [(name, c) for name in controlled for c in CONTROLS]
     suites = {run: MetricSuite(handle, lpips_reason=lpips_status) for run in runs}
+    scorer = LazyEmbeddingScorer(data_root) if cfg.embedding_scores else None
+    emb_suites = {name: EmbeddingSuite() for name in methods} if scorer is not None else {}
     seconds = {name: 0.0 for name in methods}
     preview_rows, views = [], []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
@@ -127,20 +177,28 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
         for name, control in runs:
             inp = inputs[control]
             t0 = time.perf_counter()
-            pred = methods[name].predict(inp.rgb, inp.mask, cams, input_camera=inp.camera)
+            pred = methods[name].predict(inp.rgb, inp.mask, cams, input_camera=inp.camera,
+                                         **predict_kwargs(methods[name], sample))
             suites[(name, control)].update(pred["rgb"].float(), target_rgb, pred["mask"].float(), hull_masks)
             if control is None:
                 seconds[name] += time.perf_counter() - t0
                 row += list(pred["rgb"]) if i < cfg.preview_scenes else []
+                if scorer is not None:
+                    emb_suites[name].update(_embedding_scores(scorer, sample, cams, pred, cfg), len(cams))
         if i < cfg.preview_scenes:
             preview_rows.append(row + list(target_rgb))
     results: Dict[str, Dict[str, Any]] = {}
     for (name, control), suite in suites.items():
         s = suite.summary()
         s["per_view"] = {"views": views, **{k: list(v) for k, v in suite.values.items()}}
+        if control is None and name in emb_suites and any(v == v for v in emb_suites[name].values["corr_mm"]):
+            s.update(emb_suites[name].summary())
+            s["per_view"].update(emb_suites[name].values)
         if control is None:
             s["seconds_per_frame"] = seconds[name] / max(n, 1)
             s["label"] = getattr(methods[name], "label", name)
+            if cfg.controls and uses_image(methods[name]) and not controls_available(methods[name]):
+                s["input_controls_status"] = CONTROLS_NOT_AVAILABLE
             results[name] = s
         else:
             results[name].setdefault("controls", {})[control] = s
@@ -165,6 +223,12 @@ def _split_results(results: Mapping[str, Mapping[str, Any]]):
     return per_view, controls_pv, out
 
 
+def _table_keys(results: Mapping[str, Mapping[str, Any]]) -> Tuple[str, ...]:
+    """The image metrics, plus the embedding scores when any method has them."""
+    has_emb = any(r.get(k) is not None for r in results.values() for k in EMBEDDING_KEYS)
+    return tuple(METRIC_KEYS) + (tuple(EMBEDDING_KEYS) if has_emb else ())
+
+
 def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, main_method: str,
                      notes: Optional[Mapping[str, Any]] = None) -> Dict[str, Path]:
     """``summary.json`` (main method: psnr, ssim, lpips, iou, and its input controls), ``results.{csv,md,png}``
@@ -185,21 +249,23 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     if blind:
         note.setdefault("input_blind", "; ".join(f"{n}: {', '.join(c)}" for n, c in blind.items()))
     paths = {"summary": write_summary_json(out_dir / "summary.json", main, note)}
-    paths.update(write_results_table(results, out_dir, stem="results"))
+    keys = _table_keys(results)
+    paths.update(write_results_table(results, out_dir, stem="results", keys=keys))
     lines = [f"# Evaluation ({main.get('count')} views)", "", paths["md"].read_text(), ""]
     lines += controls_markdown(results)
+    lines += [f"- {name}: {r['input_controls_status']}" for name, r in results.items() if r.get("input_controls_status")]
     if main_method in per_view:
         views = per_view[main_method]["views"]
         if any(p["views"] != views for p in [*per_view.values(), *controls_pv.values()]):
             raise ValueError("write_evaluation: methods were scored on different views; cannot pair them")
-        paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, {**per_view, **controls_pv})
+        paths["per_view"] = write_per_view_csv(out_dir / "per_view.csv", views, {**per_view, **controls_pv}, keys)
     if main_method in per_view and len(per_view) > 1:
-        paired = paired_comparisons(per_view, main_method)
+        paired = paired_comparisons(per_view, main_method, keys)
         for name, comp in paired.items():
             results[name]["paired_vs_" + main_method] = comp
         lines += [f"Paired over the {len(views)} views ({main_method} minus the other method; 95% CI over the "
                   f"{len({v[0] for v in views})} frames; wins = views where {main_method} is better):", "",
-                  paired_markdown(paired, main_method), ""]
+                  paired_markdown(paired, main_method, keys), ""]
     for k, v in note.items():
         lines.append(f"- {k}: {v}")
     from ..utils.paths import atomic_path

@@ -15,9 +15,12 @@ from typing import Dict, List, Mapping, Optional, Sequence
 from ..utils.paths import atomic_path
 from .image import METRIC_KEYS
 
-HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "iou": True}
-LABELS = {"psnr": "PSNR", "ssim": "SSIM", "lpips": "LPIPS", "iou": "IoU"}
-DECIMALS = {"psnr": 3, "ssim": 4, "lpips": 4, "iou": 4}
+#: the four image metrics, then the embedding scores of :mod:`.embedding` (PSNR inside the mask,
+#: correspondence error in mm)
+HIGHER_IS_BETTER = {"psnr": True, "ssim": True, "lpips": False, "iou": True, "emb_psnr": True, "corr_mm": False}
+LABELS = {"psnr": "PSNR", "ssim": "SSIM", "lpips": "LPIPS", "iou": "IoU", "emb_psnr": "Emb. PSNR (mask)",
+          "corr_mm": "Corr. error (mm)"}
+DECIMALS = {"psnr": 3, "ssim": 4, "lpips": 4, "iou": 4, "emb_psnr": 2, "corr_mm": 2}
 
 
 def _num(v) -> Optional[float]:

@@ -75,6 +75,7 @@ _EVAL = (
     Rule("eval.preview_scenes", min=0),
     Rule("eval.resolution", min=1, null=True, hint="null scores at the stored views' size"),
     Rule("eval.controls", "bool"),
+    Rule("eval.embedding_scores", "bool"),
     Rule("eval.allow_random_lpips_trunk", "bool"),
 )
 
@@ -112,8 +113,22 @@ _RENDER = (Rule("preview_scenes", min=0),)
 _STAGE2 = tuple(Rule(f"stage2.{r.key}", r.kind, r.min, r.above, r.max, r.null, r.also, r.hint)
                 for r in _TRAIN if r.key.split(".")[0] in ("model", "optim", "trainer", "checkpoint"))
 
+#: the Gaussian avatar (system agam, configs/avatar/*.yaml, avatar_data in configs/experiment/agam*.yaml)
+_AVATAR = (
+    Rule("avatar.uv_resolution", min=2),
+    Rule("avatar.depth", min=1),
+    Rule("avatar.base_channels", min=1),
+    Rule("avatar.style_dim", min=1),
+    Rule("avatar_data.holdout_frames", "number", min=0, max=0.99),
+    Rule("avatar_data.views_per_step", min=1),
+    Rule("avatar_data.val_frames", min=1),
+    Rule("avatar_data.eval_frames", min=1, null=True),
+    Rule("avatar_data.num_frames", min=1, null=True),
+)
+
 #: rule groups by command
 GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER}
+GROUPS["train"] = GROUPS["train"] + _AVATAR
 
 _KIND_NAMES = {"int": "an integer", "number": "a number", "bool": "true or false",
                "size2": "[H, W] (two integers >= 1)"}
@@ -198,7 +213,7 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
     "stage2.checkpoint": _CHECKPOINT,
     # = encoder, decoder, field, renderer + moremouse.models.reconstructor.HINT_KEYS (test_config_schemas)
     "model": ("encoder", "decoder", "field", "renderer", "render_resolution", "rays_per_view", "patch_size",
-              "patch_stride", "frame", "input_camera", "lift"),
+              "patch_stride", "frame", "input_camera", "lift", "pretrained_triposr"),
     "loss": ("terms",),  # each term: {weight, name?, ...its constructor's arguments} (checked when built)
     "stage2.loss": ("terms",),
     "data": ("name", "root", "generation", "engine", "shard_range", "sample", "loader"),
@@ -211,8 +226,21 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
     "data.loader": ("batch_size", "num_workers", "val_scenes", "pin_memory"),
     # = the fields of moremouse.evaluation.runner.EvalConfig (tests/test_config_schemas.py keeps them equal)
     "eval": ("max_scenes", "hull_resolution", "hull_step", "input_fraction", "input_size", "seed", "lpips_trunk",
-             "allow_random_lpips_trunk", "preview_scenes", "resolution", "controls", "control_methods"),
+             "allow_random_lpips_trunk", "preview_scenes", "resolution", "controls", "control_methods",
+             "embedding_scores"),
 }
+
+# the avatar: = the options of moremouse.avatar.model.AGAMAvatar (+ loss) / AvatarLoss / the avatar data
+# module (tests/test_avatar.py keeps them equal)
+SCHEMAS["avatar"] = ("uv_resolution", "networks", "base_channels", "depth", "style_dim", "max_channels", "pose_code",
+                     "embedding", "texel_bias", "offset_scale_mm", "init_opacity", "init_scale", "init_color",
+                     "init_texture", "background", "splatter", "loss")
+SCHEMAS["avatar.loss"] = ("l1", "ssim", "lpips", "tv", "offset", "mask", "lpips_trunk")
+SCHEMAS["avatar_data"] = ("root", "synthetic", "frame_range", "num_frames", "holdout_frames", "holdout_cameras",
+                          "views_per_step", "val_frames", "eval_frames", "lpips_trunk", "num_workers", "seed")
+SCHEMAS["avatar_data.synthetic"] = ("num_frames", "fps", "seed", "image_size", "calibration", "calibration_size",
+                                    "keep_distortion", "arena_center", "background", "frames_per_call",
+                                    "save_vertices", "progress", "renderer", "preview")
 
 #: component nodes checked against their component's constructor: node -> (kind, arguments the code passes)
 COMPONENT_NODES: Dict[str, Tuple[str, Tuple[str, ...]]] = {
@@ -230,6 +258,8 @@ _SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + [k for 
                   "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "loss", "stage2.loss",
                             "trainer", "model", "model.encoder", "model.decoder", "model.field", "model.renderer",
                             "stage2.model.renderer"]}
+
+_SCHEMA_GROUPS["train"] += ["avatar", "avatar.loss", "avatar_data", "avatar_data.synthetic"]
 
 #: Trainer arguments moremouse sets itself (build_trainer) or reads from another key
 _TRAINER_OWN = {"default_root_dir": "the run folder (hydra.run.dir)", "logger": "logger=csv|tensorboard|wandb|none",

@@ -15,3 +15,5 @@ controls: true           # input controls: score every method that reads its ima
                          # input and with the same view of another held-out frame (shuffled); flag it
                          # input-blind when no real-minus-control PSNR / IoU / LPIPS interval clears zero
 control_methods: null    # methods that get the controls; null = every method that reads its image
+embedding_scores: true   # methods that render an embedding: its PSNR inside the ground-truth mask and the
+                         # correspondence error in mm (nearest vertex in embedding space vs the true surface point)

@@ -1,0 +1,69 @@
+"""Paper-style tables over several evaluation sets: ours (measured) beside the paper's (cited).
+
+``tables.md``: per set, our methods (PSNR / SSIM / LPIPS / IoU and, when measured, the embedding
+scores) and then the comparable paper table (:data:`~.paper_numbers.COMPARABLE`), labelled as cited;
+``tables.csv``: one row per (set, source, method) with ``source`` = ``measured`` or the paper table.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any, Dict, Mapping, Sequence
+
+from ..metrics.embedding import EMBEDDING_KEYS
+from ..metrics.image import METRIC_KEYS
+from ..metrics.report import _num, markdown_table
+from ..utils.paths import atomic_path
+from .paper_numbers import COMPARABLE, PAPER_TABLES
+
+
+def _keys(results: Mapping[str, Mapping[str, Any]]) -> Sequence[str]:
+    emb = any(r.get(k) is not None for r in results.values() for k in EMBEDDING_KEYS)
+    return tuple(METRIC_KEYS) + (tuple(EMBEDDING_KEYS) if emb else ())
+
+
+def paper_tables_markdown(sets: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                          notes: Mapping[str, str] = None) -> str:
+    """Markdown for ``{set name: {method: summary}}`` (module docstring)."""
+    lines = ["# Evaluation tables", ""]
+    for name, results in sets.items():
+        rows = {f"{m} ({r.get('label', m)})" if r.get("label") and r.get("label") != m else m: r
+                for m, r in results.items()}
+        lines += [f"## {name}: measured here", ""]
+        if notes and notes.get(name):
+            lines += [notes[name], ""]
+        lines += [markdown_table(rows, _keys(results)), ""]
+        ref = COMPARABLE.get(name)
+        if ref:
+            t = PAPER_TABLES[ref]
+            lines += [f"### {t['caption']} — cited from the paper ({t['source']}), not measured here", "",
+                      markdown_table(t["rows"], METRIC_KEYS), ""]
+    return "\n".join(lines) + "\n"
+
+
+def write_paper_tables(out_dir: Path, sets: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                       notes: Mapping[str, str] = None) -> Dict[str, Path]:
+    """Write ``tables.md`` and ``tables.csv`` into ``out_dir``; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"tables_md": out / "tables.md", "tables_csv": out / "tables.csv"}
+    with atomic_path(paths["tables_md"]) as tmp:
+        tmp.write_text(paper_tables_markdown(sets, notes))
+    keys = tuple(METRIC_KEYS) + tuple(EMBEDDING_KEYS)
+    with atomic_path(paths["tables_csv"]) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["set", "source", "method", *keys])
+            for name, results in sets.items():
+                for m, r in results.items():
+                    w.writerow([name, "measured", m, *["" if _num(r.get(k)) is None else repr(_num(r.get(k)))
+                                                       for k in keys]])
+                ref = COMPARABLE.get(name)
+                for m, r in (PAPER_TABLES[ref]["rows"].items() if ref else ()):
+                    w.writerow([name, f"paper {PAPER_TABLES[ref]['source']}", m,
+                                *["" if r.get(k) is None else repr(float(r[k])) for k in keys]])
+    return paths
+
+
+__all__ = ["paper_tables_markdown", "write_paper_tables"]
