@@ -42,9 +42,13 @@ from .dmtet import DMTetRenderer
 from .rays import composite_weights, pixel_centers, ray_sphere_intersect, sample_along_rays
 from .reconstructor import MoReMouseNet
 from .triplane_decoder import TriplaneTransformer
+from .gaussian_head import GaussianHeadField
+from .point_decoder import PointDecoder
+from .triplane_gaussians import TriplaneGaussianRenderer
 
 __all__ = [
     "MoReMouseNet", "Dinov2Encoder", "ViTTinyEncoder", "TriplaneTransformer", "MultiHeadMLPField",
     "NeRFRenderer", "DMTetRenderer", "sample_triplanes", "trunc_exp", "ray_sphere_intersect", "sample_along_rays",
     "composite_weights", "pixel_centers",
+    "GaussianHeadField", "PointDecoder", "TriplaneGaussianRenderer",
 ]

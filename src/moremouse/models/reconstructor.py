@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError
-from ..registry import build_from_cfg
+from ..registry import build_from_cfg, unknown_options
 from ..utils.config import plain_dict
 from ..cameras import Cameras
 from .lifting import LIFTS, PixelAlignedField, PixelFeatures, ProjectiveLift, tokens_to_grid
@@ -30,6 +30,9 @@ PIXEL_CHANNELS = 16
 #: attribute of the triplanes returned by ``encode`` that carries a pixel-aligned model's image
 #: conditioning (features, camera) to ``render``
 CONDITION_ATTR = "_moremouse_pixel_condition"
+#: attribute of the triplanes returned by ``encode`` that carries the image tokens (B, L, C_img) to
+#: renderers that read them (the point decoder of ``volume_renderer: triplane_gaussians``)
+TOKENS_ATTR = "_moremouse_image_tokens"
 
 
 class IntrinsicsToken(nn.Module):
@@ -92,7 +95,12 @@ class MoReMouseNet(nn.Module):
         if lift == "pixel_aligned":
             fld["point_channels"] = PIXEL_CHANNELS + 3  # pixel features + position
         self.field = build_from_cfg("field", fld)
-        self.renderer = build_from_cfg("volume_renderer", renderer)
+        rnd = plain_dict(renderer)  # a renderer that takes these widths (triplane_gaussians) gets them filled in
+        takes = unknown_options("volume_renderer", rnd["name"], ())[1] if "name" in rnd else []
+        for key, width in (("context_dim", self.encoder.out_dim), ("triplane_channels", self.decoder.out_channels)):
+            if key in takes:
+                rnd.setdefault(key, width)
+        self.renderer = build_from_cfg("volume_renderer", rnd)
         self.camera_token = IntrinsicsToken(self.encoder.out_dim) if input_camera == "intrinsics" else None
         self.lifter = self.plane_lifter = self.pixel_features = None
         radius = float(plain_dict(field).get("radius", 0.87))
@@ -145,6 +153,7 @@ class MoReMouseNet(nn.Module):
         triplanes = triplanes if skip is None else triplanes + skip
         if condition is not None:
             setattr(triplanes, CONDITION_ATTR, condition)
+        setattr(triplanes, TOKENS_ATTR, tokens)
         return triplanes
 
     def _lift(self, images: Tensor, tokens: Tensor, input_K: Optional[Tensor], input_t: Optional[Tensor],
