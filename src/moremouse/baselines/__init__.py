@@ -2,9 +2,10 @@
 
 from .base import ReconstructionMethod
 from .builder import build_methods, scene_context
+from .external import ExternalRenders
 from .mean_target import MeanTargetBaseline
 from .moremouse_method import MoReMouseMethod, load_network
 from .template import TemplateBaseline
 
 __all__ = ["ReconstructionMethod", "MoReMouseMethod", "TemplateBaseline", "MeanTargetBaseline", "load_network",
-           "build_methods", "scene_context"]
+           "build_methods", "scene_context", "ExternalRenders"]

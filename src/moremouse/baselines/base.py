@@ -17,6 +17,9 @@ class ReconstructionMethod(abc.ABC):
     centre, scale normalised — :func:`moremouse.data.preprocess_input`) and the cameras of the
     views to synthesise, in the dense-view scene frame (mouse at the origin, mm / 180), plus the
     input view's own camera (methods that reconstruct relative to the input view need its pose).
+    The full contract (frames, value ranges, devices, optional outputs, plug-ins) is
+    ``docs/methods.md``; :func:`moremouse.baselines.contract_check.check_method` tests a method
+    against it.
     """
 
     #: Short human-readable label for tables.
@@ -25,6 +28,14 @@ class ReconstructionMethod(abc.ABC):
     #: with blank and shuffled inputs (input controls) and flags it when it does not beat them;
     #: references that ignore the image by design (template, mean_target) set False.
     uses_image: bool = True
+    #: Whether the input controls can be run: False for methods whose renders were made
+    #: elsewhere from the real inputs only (``external_renders``); evaluation then skips the
+    #: controls for it and reports "controls not available".
+    supports_controls: bool = True
+    #: Whether ``predict`` takes the keywords ``scene`` (the dataset's scene index) and
+    #: ``target_views`` (the scene's view index of every camera in ``cameras``);
+    #: ``evaluate_methods`` passes them only to methods that set this True.
+    needs_scene: bool = False
 
     @abc.abstractmethod
     def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,
@@ -35,5 +46,10 @@ class ReconstructionMethod(abc.ABC):
             input_camera: the camera (1 view) of the input image as given: its pose and its
                 intrinsics after preprocessing (``A · K``).
         Returns:
-            ``{"rgb": (V,H,W,3) in [0,1], "mask": (V,H,W,1) in [0,1]}`` (+ optional ``embedding``).
+            ``{"rgb": (V,H,W,3) in [0,1], "mask": (V,H,W,1) in [0,1]}`` (+ optional ``embedding``
+            (V,H,W,3) in [0,1]; optional ``mesh`` ``{"vertices": (N,3), "faces": (F,3) long}`` or
+            ``gaussians`` ``{"means": (N,3), "quats": (N,4), "scales": (N,3), "opacities": (N,),
+            "colors": (N,3)}`` in the scene frame), float tensors on the CPU, H, W =
+            ``cameras.height``, ``cameras.width``; the inputs are not modified and the same inputs
+            give the same outputs.
         """

@@ -96,6 +96,13 @@ def run_real_set(cfg: DictConfig, methods: Dict[str, Any], eval_cfg: Any, out: P
     rc = CaptureEvalConfig.from_any(cfg.get("real"))
     if not rc.enabled:
         return None
+    scored = {n: m for n, m in methods.items() if not getattr(m, "needs_scene", False)}
+    if len(scored) < len(methods):  # external_renders: renders of the synthetic export's scenes only
+        log.warning("real-data evaluation without %s (renders made for the synthetic export)",
+                    ", ".join(sorted(set(methods) - set(scored))))
+    if not scored:
+        return None
+    methods, main = scored, main if main in scored else next(iter(scored))
     capture = rc.capture
     if capture is None:
         try:

@@ -160,7 +160,7 @@ class MoReMouseNet(nn.Module):
               input_R: Optional[Tensor], image_hw: tuple):
         """(query bias, output-plane skip or None, pixel condition or None) of the lifts."""
         if input_K is None or input_t is None or (self.frame == "world" and input_R is None):
-            raise ValueError(f"this model lifts image features through the input camera (model.lift={self.lift}): "
+            raise ConfigError(f"this model lifts image features through the input camera (model.lift={self.lift}): "
                              "pass the preprocessed input intrinsics (input_K_pre) and the input pose "
                              "(input_t; input_R in the world frame)")
         b = tokens.shape[0]
