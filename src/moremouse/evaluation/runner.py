@@ -143,42 +143,6 @@ def predict_kwargs(method: Any, sample: Mapping[str, Any]) -> Dict[str, Any]:
     return {"scene": int(sample["scene"]), "target_views": [int(v) for v in sample["target_views"]]}
 
 
-def target_cameras(sample: Mapping[str, Any], cfg: EvalConfig) -> Cameras:
-    """The V cameras a sample's methods render (at ``cfg.resolution`` when set)."""
-    cams = cameras_from_sample(sample, "target")
-    return cams if cfg.resolution is None else cams.resized(int(cfg.resolution), int(cfg.resolution))
-
-
-def eval_dataset(data_root: str, cfg: EvalConfig) -> Tuple[DenseViewDataset, int]:
-    """The evaluation split as every method sees it (each scene's input view drawn from ``cfg.seed``,
-    inputs preprocessed with ``cfg.input_fraction`` / ``cfg.input_size``) and the number of scenes
-    evaluated (``cfg.max_scenes``); :mod:`.export` writes the same inputs for external methods."""
-    ds = DenseViewDataset(data_root, "eval", num_target_views=None, deterministic=True,
-                          seed=cfg.seed, input_fraction=cfg.input_fraction,
-                          input_size=cfg.input_size)
-    n = len(ds) if cfg.max_scenes is None else min(len(ds), int(cfg.max_scenes))
-    if n < 1:  # empty tables with exit status 0 would read as a result
-        raise ConfigError(f"nothing to evaluate: eval.max_scenes={cfg.max_scenes!r} and the eval split of {data_root} "
-                          f"has {len(ds)} scene(s); give eval.max_scenes >= 1 (or null for all)")
-    return ds, n
-
-
-#: why a method without ``supports_controls`` (renders made elsewhere) has no input controls
-CONTROLS_NOT_AVAILABLE = "controls not available (renders made elsewhere from the real inputs only)"
-
-
-def controls_available(method: Any) -> bool:
-    """Whether the blank / shuffled input controls can be run for ``method`` (``supports_controls``)."""
-    return bool(getattr(method, "supports_controls", True))
-
-
-def predict_kwargs(method: Any, sample: Mapping[str, Any]) -> Dict[str, Any]:
-    """``scene`` (dataset scene index) and ``target_views`` for methods with ``needs_scene``, else {}."""
-    if not getattr(method, "needs_scene", False):
-        return {}
-    return {"scene": int(sample["scene"]), "target_views": [int(v) for v in sample["target_views"]]}
-
-
 def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig, out_dir: Optional[Path] = None,
                      progress: bool = True) -> Dict[str, Dict[str, Any]]:
     """Run every method on the evaluation split of the dense-view dataset at ``data_root``.
@@ -289,7 +253,6 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     paths.update(write_results_table(results, out_dir, stem="results", keys=keys))
     lines = [f"# Evaluation ({main.get('count')} views)", "", paths["md"].read_text(), ""]
     lines += controls_markdown(results)
-    lines += [f"- {name}: {r['input_controls_status']}" for name, r in results.items() if r.get("input_controls_status")]
     lines += [f"- {name}: {r['input_controls_status']}" for name, r in results.items() if r.get("input_controls_status")]
     if main_method in per_view:
         views = per_view[main_method]["views"]
