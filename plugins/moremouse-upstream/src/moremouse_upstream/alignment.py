@@ -1,0 +1,169 @@
+"""Placing an upstream method's reconstruction into the moremouse scene frame.
+
+Every upstream method reconstructs its input image in its own frame, under its own input camera
+(:class:`UpstreamView`: pose, field of view and input size, read off its code). moremouse gives
+the input camera in the scene frame (``input_camera``: pose and the intrinsics of the
+preprocessed image) and the paper's normalisation (object centred at the scene origin, fixed
+FoV). The placement (LRM convention: the reconstruction is expressed relative to the input view)
+is the similarity ``X_scene = s · R · X_up + t`` with
+
+* ``R = R_in^T · R_up``: the upstream input camera's axes become the scene input camera's axes;
+* depth normalisation: the upstream origin sits at depth ``d_up`` in front of its input camera,
+  the scene origin at depth ``z0 = t_in[2]`` in front of ours; a pinhole image fixes an object
+  only up to a common scale of size and depth, so the reconstruction is scaled by
+  ``σ = z0 / d_up`` (exact: scaling every camera-frame point keeps every projection);
+* image mapping: the upstream image is our preprocessed image mapped by the pixel similarity
+  ``B`` (resize / re-centring / re-scaling to the method's foreground fraction), so in our pixels
+  the upstream camera is ``K_eq = B^-1 · K_up``. Where ``K_eq`` differs from ours (other focal
+  length, principal point moved by our centring), the object is scaled about its centre by
+  ``k = f_eq / f_in`` and its centre moved onto our ray through the pixel where the upstream
+  origin appears, at depth ``z0``: exact at the centre's depth, first order around it (weak
+  perspective over the object's depth extent).
+
+``s = k · σ`` and ``t = R_in^T (z0 · K_in^-1 · p0 - t_in)`` with ``p0`` the upstream origin's
+pixel in our image. When ``K_eq = K_in`` the placement is exact for every point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Sequence
+
+import torch
+from torch import Tensor
+
+from moremouse.cameras import Cameras, look_at
+from moremouse.cameras.rigs import intrinsics_from_fov
+
+
+@dataclass(frozen=True)
+class UpstreamView:
+    """An upstream method's input camera in its own frame (OpenCV axes: x right, y down, z forward).
+
+    Attributes:
+        R: (3,3) world-to-camera rotation in the upstream frame; t: (3,) translation.
+        fov_deg: full field of view across the (square) input image, degrees.
+        size: side of the upstream input image in pixels.
+    """
+
+    R: Tensor
+    t: Tensor
+    fov_deg: float
+    size: int
+
+    @property
+    def K(self) -> Tensor:
+        """(3,3) pixel intrinsics at ``size`` × ``size``, principal point at the image centre."""
+        return intrinsics_from_fov(self.fov_deg, self.size, self.size, 1, dtype=self.R.dtype)[0]
+
+    def cameras(self) -> Cameras:
+        """The view as a 1-camera :class:`Cameras` (near/far around the upstream origin)."""
+        d = float(self.t[2])
+        return Cameras(self.K[None], self.R[None], self.t[None], self.size, self.size, None, ["upstream_input"],
+                       near=max(d * 0.05, 1e-3), far=d * 3.0)
+
+
+def look_at_view(center: Sequence[float], up: Sequence[float], fov_deg: float, size: int) -> UpstreamView:
+    """An upstream input camera at ``center`` (3,) looking at the upstream origin with world ``up``."""
+    c = torch.tensor([list(center)], dtype=torch.float32)
+    R, t = look_at(c, up=tuple(float(u) for u in up))
+    return UpstreamView(R[0], t[0], float(fov_deg), int(size))
+
+
+def view_from_w2c(w2c: Tensor, fov_deg: float, size: int, opengl: bool = True) -> UpstreamView:
+    """An :class:`UpstreamView` from a (4,4) world-to-camera matrix; ``opengl``: camera axes x right,
+    y up, z backward (flipped to OpenCV here)."""
+    m = w2c.detach().to(torch.float32).cpu()
+    R, t = m[:3, :3].clone(), m[:3, 3].clone()
+    if opengl:
+        flip = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+        R, t = flip @ R, flip @ t
+    return UpstreamView(R, t, float(fov_deg), int(size))
+
+
+def rotmat_to_quat(R: Tensor) -> Tensor:
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions wxyz (w >= 0)."""
+    m = R
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    cands = torch.stack([
+        torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
+        torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                     m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
+        torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
+                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
+        torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
+    ], -2)  # (..., 4 candidates, 4): candidate i is 4·q·q_i (numerically best for the largest q_i)
+    best = cands.norm(dim=-1).argmax(-1, keepdim=True)
+    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
+    q = q / q.norm(dim=-1, keepdim=True)
+    return torch.where(q[..., :1] < 0, -q, q)
+
+
+def quat_multiply(a: Tensor, b: Tensor) -> Tensor:
+    """Hamilton product of wxyz quaternions a (...,4) and b (...,4): rotation a after b."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """The similarity ``X_scene = scale · R · X_up + t`` (R (3,3), t (3,))."""
+
+    scale: float
+    R: Tensor
+    t: Tensor
+
+    def points(self, X: Tensor) -> Tensor:
+        """(N,3) upstream-frame points -> (N,3) scene-frame points."""
+        return self.scale * X @ self.R.to(X).T + self.t.to(X)
+
+    def inverse_points(self, X: Tensor) -> Tensor:
+        """(N,3) scene-frame points -> (N,3) upstream-frame points."""
+        return (X - self.t.to(X)) @ self.R.to(X) / self.scale
+
+    def gaussians(self, means: Tensor, quats: Tensor, scales: Tensor) -> Dict[str, Tensor]:
+        """Upstream Gaussians (means (N,3), quats (N,4) wxyz, scales (N,3)) in the scene frame."""
+        q = rotmat_to_quat(self.R.to(means)).expand_as(quats)
+        return {"means": self.points(means), "quats": quat_multiply(q, quats), "scales": scales * self.scale}
+
+    def cameras_to_upstream(self, cameras: Cameras) -> Cameras:
+        """Scene-frame cameras as the same cameras in the upstream frame (to render an upstream
+        field, e.g. TripoSR's NeRF, in them): ``R' = R · R_p``, ``t' = (R · t_p + t) / s``; depths
+        (near/far) scale by ``1 / s``; images stay the same."""
+        Rp, tp = self.R.to(cameras.R), self.t.to(cameras.R)
+        R = cameras.R @ Rp
+        t = (torch.einsum("nij,j->ni", cameras.R, tp) + cameras.t) / self.scale
+        return Cameras(cameras.K, R, t, cameras.width, cameras.height, cameras.dist, list(cameras.names),
+                       cameras.near / self.scale, cameras.far / self.scale)
+
+
+def place(view: UpstreamView, B: Tensor, input_camera: Cameras) -> Placement:
+    """The placement of a reconstruction made under ``view`` from our preprocessed input image.
+
+    Args:
+        view: the upstream method's input camera in its frame.
+        B: (3,3) pixel similarity from our preprocessed input image to the upstream input image
+            (``preprocess_input``'s ``A`` when re-fitting the image for the method).
+        input_camera: 1 camera: our input view in the scene frame (K of the preprocessed image).
+    """
+    dt = torch.float64
+    K_in, R_in, t_in = input_camera.K[0].to(dt), input_camera.R[0].to(dt), input_camera.t[0].to(dt)
+    R_u, t_u, K_u = view.R.to(dt), view.t.to(dt), view.K.to(dt)
+    d_u, z0 = float(t_u[2]), float(t_in[2])
+    if d_u <= 0 or z0 <= 0:
+        raise ValueError(f"upstream origin depth {d_u:.3g} and scene origin depth {z0:.3g} must both be in front "
+                         "of their input cameras (> 0)")
+    K_eq = torch.linalg.inv(B.to(dt)) @ K_u
+    p0 = K_eq @ (t_u / d_u)  # upstream origin's pixel in our preprocessed image (homogeneous, w = 1)
+    q0 = z0 * torch.linalg.inv(K_in) @ p0
+    k = float(torch.sqrt(K_eq[0, 0] * K_eq[1, 1]) / torch.sqrt(K_in[0, 0] * K_in[1, 1]))
+    scale = k * z0 / d_u
+    R = R_in.T @ R_u
+    t = R_in.T @ (q0 - t_in)
+    return Placement(scale, R.float(), t.float())
+
+
+__all__ = ["UpstreamView", "Placement", "look_at_view", "view_from_w2c", "place", "rotmat_to_quat", "quat_multiply"]
