@@ -73,6 +73,8 @@ def offline_model_config(model_cfg: Mapping[str, Any], state: Mapping[str, Tenso
     """``model_cfg`` with a pretrained ``dinov2`` encoder replaced by its random-init twin (same
     architecture, from ``state``), so building the network reads no weights from disk."""
     cfg = plain_dict(model_cfg)
+    if cfg.get("pretrained_triposr") is not None:  # the checkpoint holds the weights it started from
+        cfg["pretrained_triposr"] = None
     enc = plain_dict(cfg.get("encoder"))
     if enc.get("name") != "dinov2" or enc.get("pretrained", "facebook/dinov2-base") is None:
         return cfg

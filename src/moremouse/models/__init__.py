@@ -3,7 +3,7 @@
 Pipeline (each stage a registry component, chosen by key in ``configs/model/*.yaml``)::
 
     images (B,H,W,3) in [0,1]
-      -> encoder            kind "encoder":          "dinov2" | "vit_tiny"   -> tokens (B, L, C_img)
+      -> encoder            kind "encoder":          "dinov2" | "vit_tiny" | "dino_vit" (TripoSR) -> tokens (B, L, C_img)
       (-> lift, optional: patch / pixel features back-projected through the input camera, lifting.py)
       -> triplane decoder   kind "triplane_decoder": "transformer"           -> triplanes (B, 3, C, H_t, W_t)
       -> field              kind "field":            "multihead_mlp"         points (B,N,3) -> density / features / deformation
@@ -45,10 +45,12 @@ from .triplane_decoder import TriplaneTransformer
 from .gaussian_head import GaussianHeadField
 from .point_decoder import PointDecoder
 from .triplane_gaussians import TriplaneGaussianRenderer
+from .triposr import DinoViTEncoder, TripoSRTriplaneTransformer
+from .triposr_renderer import TripoSRNeRFRenderer
 
 __all__ = [
     "MoReMouseNet", "Dinov2Encoder", "ViTTinyEncoder", "TriplaneTransformer", "MultiHeadMLPField",
     "NeRFRenderer", "DMTetRenderer", "sample_triplanes", "trunc_exp", "ray_sphere_intersect", "sample_along_rays",
-    "composite_weights", "pixel_centers",
+    "composite_weights", "pixel_centers", "DinoViTEncoder", "TripoSRTriplaneTransformer", "TripoSRNeRFRenderer",
     "GaussianHeadField", "PointDecoder", "TriplaneGaussianRenderer",
 ]

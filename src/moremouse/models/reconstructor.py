@@ -15,7 +15,8 @@ from .lifting import LIFTS, PixelAlignedField, PixelFeatures, ProjectiveLift, to
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
-HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera", "lift")
+HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera", "lift",
+             "pretrained_triposr")
 #: ``world``: triplanes live in the dense-view scene frame (the network must infer the input
 #: viewpoint from the image); ``input_view``: the scene is rotated about the origin so that the
 #: input camera has rotation I (as in LRM / TripoSR: the triplanes are aligned with the input
@@ -68,12 +69,15 @@ class MoReMouseNet(nn.Module):
         lift: ``none`` (the paper's learned triplane queries only) or one of our own additions,
             ``project``, ``project_skip``, ``project_pixels``, ``pixel_aligned``: image features
             back-projected through the input camera, see :mod:`moremouse.models.lifting`.
+        pretrained_triposr: None, or a folder / file with the official TripoSR weights, mapped onto
+            a ``model=triposr`` network by :mod:`moremouse.models.triposr_weights` (strict).
     """
 
     def __init__(self, encoder: Mapping[str, Any], decoder: Mapping[str, Any], field: Mapping[str, Any],
                  renderer: Mapping[str, Any], render_resolution: Optional[int] = None,
                  rays_per_view: Optional[int] = None, patch_size: Optional[int] = None, patch_stride: int = 1,
-                 frame: str = "world", input_camera: str = "none", lift: str = "none"):
+                 frame: str = "world", input_camera: str = "none", lift: str = "none",
+                 pretrained_triposr: Optional[str] = None):
         super().__init__()
         if rays_per_view and patch_size:
             raise ConfigError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
@@ -113,6 +117,9 @@ class MoReMouseNet(nn.Module):
             self.plane_lifter = ProjectiveLift(width, self.decoder.out_channels, self.decoder.resolution, radius)
         self.render_resolution, self.rays_per_view = render_resolution, rays_per_view
         self.patch_size, self.patch_stride = patch_size, int(patch_stride)
+        if pretrained_triposr is not None:  # model=triposr: the official TripoSR weights (triposr_weights.py)
+            from .triposr_weights import apply_triposr_weights
+            apply_triposr_weights(self, pretrained_triposr)
 
     @classmethod
     def from_config(cls, cfg: Any, **overrides: Any) -> "MoReMouseNet":
