@@ -257,6 +257,27 @@ def test_missing_weights_message_must_name_what_the_caller_expects():
         check_missing_weights(factory, ["pip install foo"])
 
 
+def test_cuda_variant_compares_with_the_cpu_run(monkeypatch):
+    """The CUDA branch's logic, with the move to CUDA replaced by a copy (no GPU here)."""
+    from moremouse.baselines.contract_check import ContractCall
+
+    monkeypatch.setattr(ContractCall, "to", lambda self, device: ContractCall(
+        self.rgb.clone(), self.mask.clone(), self.cameras, self.input_camera, dict(self.kwargs)))
+    report = check_method(Good(), cuda=True)
+    assert report.ok and report.notes["cuda outputs on"] == "cpu" and report.checks[-1][0] == "cuda inputs"
+
+    class DriftsOnTheDevice(Good):
+        calls = 0
+
+        def predict(self, input_rgb, input_mask, cameras, input_camera=None):
+            out = super().predict(input_rgb, input_mask, cameras, input_camera)
+            self.calls += 1
+            return {"rgb": out["rgb"] * 0.9 if self.calls > 5 else out["rgb"], "mask": out["mask"]}
+
+    failures = check_method(DriftsOnTheDevice(), cuda=True, raise_on_failure=False).failures
+    assert len(failures) == 1 and failures[0].startswith("cuda inputs: CUDA vs CPU inputs: rgb differs by up to")
+
+
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("case", BUILTIN_METHOD_CASES, ids=lambda c: c.id)

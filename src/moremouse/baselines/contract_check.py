@@ -13,12 +13,12 @@ A plug-in calls it from its own tests::
 :func:`check_method` calls ``predict`` on small synthetic inputs (a white image with a coloured
 ellipse, its mask, a camera 2.22 units in front of the origin) for target cameras of two sizes
 (V = 3 and V = 2) and checks: the method's attributes; output keys; shapes ``(V, H, W, C)`` at the
-cameras' size; float dtype; finite values; ranges [0, 1] (up to ``RANGE_TOL`` of float rounding); optional ``mesh`` / ``gaussians``
-dicts; the same inputs twice give the same outputs; the inputs (image, mask, cameras) are left
-unmodified; CPU inputs give CPU outputs (and, with CUDA, CUDA inputs work and agree with the CPU
-run); ``input_camera=None`` either works or raises a :class:`~moremouse.errors.MoReMouseError`
-(which one is recorded in the report). Every check runs even when an earlier one failed, so the
-report lists all failures at once.
+cameras' size; float dtype; finite values; ranges [0, 1] (up to ``RANGE_TOL`` of float rounding);
+optional ``mesh`` / ``gaussians`` dicts; the same inputs twice give the same outputs; the inputs
+(image, mask, cameras) are left unmodified; CPU inputs give CPU outputs (and, with CUDA, CUDA
+inputs work and agree with the CPU run); ``input_camera=None`` either works or raises a
+:class:`~moremouse.errors.MoReMouseError` (which one is recorded in the report). Every check runs
+even when an earlier one failed, so the report lists all failures at once.
 """
 
 from __future__ import annotations
