@@ -218,9 +218,22 @@ def test_safetensors_checkpoint_loads(tmp_path):
     assert torch.equal(net.field.trunk[0].weight, official["decoder.layers.0.weight"])
 
 
-def test_paper_size_experiment_composes():
+def test_paper_size_experiment_composes_and_instantiates():
+    """experiment=triposr_tuned passes the CLI's config checks and builds its LightningModule with the
+    paper objective (meta device: the 420M-parameter shapes without the memory; as
+    test_sweeps.test_paper_system_instantiates_with_paper_shapes does for paper_full)."""
+    from moremouse.registry import build
+    from moremouse.utils.config_checks import check_config
+
     with initialize_config_module(config_module="moremouse.configs", version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["experiment=triposr_tuned"])
+        cfg = compose(config_name="train", overrides=["experiment=triposr_tuned", "loss.terms.lpips.allow_random_trunk=true"])
+    cfg.paths.output_dir = "/tmp/moremouse-triposr"
+    check_config(cfg, ["train", "data", "eval"])
+    with torch.device("meta"):
+        system = build("system", cfg.system, model=cfg.model, loss=cfg.loss, optim=cfg.optim)
+    assert system.net.num_parameters()["decoder"] == pytest.approx(332.8e6, rel=1e-3)
+    assert set(system.criterion.terms) == {"mse", "lpips", "mask_bce", "smooth_l1", "depth"}
+    assert "embedding" not in cfg.loss.terms.mse.channels
     assert cfg.optim.lr == 1.0e-6 and cfg.trainer.max_epochs == 120  # paper
     m = cfg.model
     assert (m.encoder.name, m.encoder.image_size, m.decoder.plane_size, m.decoder.channels) == ("dino_vit", 512, 32, 1024)

@@ -13,6 +13,7 @@ defaults:
   - override /trainer: ddp
   - override /loss: no_embedding
   - override /body: mammal
+  - override /stage2: none    # TripoSR is NeRF only (no DMTet stage)
 experiment_name: triposr_tuned
 trainer:
   max_epochs: 120           # paper
@@ -27,7 +28,5 @@ optim:
   betas: [0.9, 0.95]        # ours
 checkpoint:
   every_n_steps: 2000
-stage2:
-  enabled: false            # TripoSR is NeRF only (no DMTet stage)
 eval:
   hull_resolution: 128

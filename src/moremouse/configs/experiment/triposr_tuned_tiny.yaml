@@ -6,8 +6,7 @@
 defaults:
   - override /model: triposr_tiny
   - override /loss: cpu_no_embedding
+  - override /stage2: none    # TripoSR is NeRF only (no DMTet stage)
 experiment_name: triposr_tuned_tiny
 optim:
   lr: 2.0e-3                # ours (CPU, from scratch)
-stage2:
-  enabled: false            # TripoSR is NeRF only (no DMTet stage)
