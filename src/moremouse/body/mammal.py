@@ -21,12 +21,13 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from ..registry import register
 from ..utils.paths import asset
 from .articulated import ArticulatedBody
 from .keypoints import MOUSE22_NAMES
 from .mammal_io import load_mammal_dir
+from .texture import load_uv_texture
 
 DM_TO_MM = 100.0
 CHEST_JOINT = 119
@@ -102,7 +103,11 @@ class MammalMouse(ArticulatedBody):
     Args:
         model_dir: folder in the MAMMAL format (default: shared assets ``mammal_mouse``).
         drop_mouth_interior: remove teeth/tongue parts (14522 -> 13060 vertices, re-indexed).
-        texture_path: optional RGB texture for the model's UVs; default a procedural dark fur.
+        texture_path: optional RGB texture for the model's UVs: an image path or a name of
+            :data:`~moremouse.body.texture.MAMMAL_UV_TEXTURES` (``real``: the real-frame texture of the
+            assets); default a procedural dark fur.
+        texture_rows: ``v_up`` / ``v_down``, how the texture's rows run along v (null = the named
+            texture's own order, v_up for a path).
         load_pkl: also read ``mouse.pkl`` and check it matches the text files.
     """
 
@@ -110,8 +115,10 @@ class MammalMouse(ArticulatedBody):
     deformer_param = NUM_LENGTH_GROUPS
 
     def __init__(self, model_dir: Optional[str] = None, drop_mouth_interior: bool = False,
-                 texture_path: Optional[str] = None, load_pkl: bool = False):
+                 texture_path: Optional[str] = None, load_pkl: bool = False, texture_rows: Optional[str] = None):
         super().__init__()
+        if texture_rows is not None and not texture_path:
+            raise ConfigError("body.texture_rows needs body.texture_path (the procedural fur follows the UVs itself)")
         root = Path(model_dir) if model_dir else asset("mammal_mouse")
         d = load_mammal_dir(root, with_pkl=load_pkl)
         if load_pkl and not np.allclose(np.asarray(d["pkl"]["vertices"]), d["vertices"]):
@@ -146,6 +153,6 @@ class MammalMouse(ArticulatedBody):
                     num_bone_params=NUM_LENGTH_GROUPS + 1, joint_names=d["joint_names"],
                     keypoint_names=MOUSE22_NAMES, kp_vert=kp_v, kp_joint=kp_j,
                     groups=mammal_joint_groups(d["joint_names"]),
-                    texture=load_texture(texture_path) if texture_path else None)
+                    texture=load_uv_texture(texture_path, texture_rows) if texture_path else None)
         # θ replaces the rest rotations: the file's rotation vectors are the rest pose exactly
         self.rest_theta.copy_(torch.as_tensor(d["rest_rotvec"], dtype=torch.float32))

@@ -52,6 +52,43 @@ def fur_texture(uvs: np.ndarray, pink_per_uv: np.ndarray, size: int = 512, seed:
     return np.clip(fur * (1 - p) + skin * p, 0, 1).astype(np.float32)
 
 
+#: textures among the real assets, in MAMMAL's UV layout: name -> (path under the assets dir, row order).
+#: ``real``: baked from real markerless_mouse_1 frames by kafkapple's pipeline (SOURCE.md beside it). Its
+#: rows run with v downwards: rendered that way, its luminance correlates 0.75 (6-view mean) with the
+#: real frame-0 tiles inside the fit's mask against 0.29 read v-up (docs/fit_mesh.md).
+MAMMAL_UV_TEXTURES = {
+    "real": ("real/markerless_mouse_1/frame0_mammal/mammal_uv_texture_512_from_real_frames.png", "v_down"),
+}
+#: how an image's rows map to the UV v axis: v_up = row 0 is v = 1 (OBJ convention, the renderer's);
+#: v_down = row 0 is v = 0
+TEXTURE_ROWS = ("v_up", "v_down")
+
+
+def load_uv_texture(spec, rows=None) -> np.ndarray:
+    """A texture image for a body's UVs -> (H,W,3) float32 in [0,1], rows in the renderer's v-up order.
+
+    Args:
+        spec: a name of :data:`MAMMAL_UV_TEXTURES` (read from the real-asset folder, never copied) or
+            an image path.
+        rows: ``v_up`` / ``v_down`` (:data:`TEXTURE_ROWS`); None = the named texture's own order, v_up
+            for a path. A v_down image is flipped vertically.
+    A missing or unreadable image is one :class:`~moremouse.errors.InputError` line.
+    """
+    from ..errors import ConfigError
+    from ..utils.images import read_image
+    from ..utils.paths import asset
+
+    if rows is not None and rows not in TEXTURE_ROWS:
+        raise ConfigError(f"texture_rows must be one of {', '.join(TEXTURE_ROWS)} or null, got {rows!r}")
+    if str(spec) in MAMMAL_UV_TEXTURES:
+        rel, own = MAMMAL_UV_TEXTURES[str(spec)]
+        path, rows = asset(rel), rows or own
+    else:
+        path, rows = spec, rows or "v_up"
+    img = read_image(path, "texture image", channels=3)
+    return np.ascontiguousarray(img[::-1]) if rows == "v_down" else img
+
+
 def fur_texture_for(model, size: int = 512, seed: int = 0) -> np.ndarray:
     """Texture for a body model with uvs/uv_faces/faces/skin_weights and ``pink_weight()``."""
     pink_v = model.pink_weight().detach().cpu().numpy()
@@ -62,4 +99,5 @@ def fur_texture_for(model, size: int = 512, seed: int = 0) -> np.ndarray:
     return fur_texture(model.uvs.cpu().numpy(), pink_uv, size=size, seed=seed)
 
 
-__all__ = ["fur_texture", "fur_texture_for", "fur_noise", "FUR_RGB", "SKIN_RGB"]
+__all__ = ["fur_texture", "fur_texture_for", "fur_noise", "load_uv_texture", "FUR_RGB", "SKIN_RGB",
+           "MAMMAL_UV_TEXTURES", "TEXTURE_ROWS"]

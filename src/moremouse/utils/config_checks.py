@@ -341,11 +341,40 @@ def check_keys(cfg: Any, groups: Iterable[str]) -> None:
                     _refuse(key, set(keys) - set(SCHEMAS[key]), SCHEMAS[key])
 
 
+#: bodies that read ``texture_path`` images in MAMMAL's UV layout (textures.txt / faces_tex.txt)
+MAMMAL_UV_BODIES = ("mammal",)
+
+
+def check_body_texture(cfg: Any) -> None:
+    """A ``body.texture_path`` / ``texture_rows`` on a body without MAMMAL's UVs is refused in one line
+    (the procedural body has its own UV atlas, so a MAMMAL-UV image would land on the wrong surface)."""
+    body = _lookup(cfg, "body")
+    if body is _ABSENT or body is None or not (OmegaConf.is_dict(body) or isinstance(body, dict)):
+        return
+    name = body.get("name")
+    given = [k for k in ("texture_path", "texture_rows") if body.get(k) is not None]
+    if given and name not in MAMMAL_UV_BODIES:
+        raise ConfigError(f"body.{given[0]}: textures are read in MAMMAL's UV layout, and body {name!r} has "
+                          "its own, different UVs; use body=mammal with body.texture_path (or drop the option)")
+    path = body.get("texture_path")
+    if path is not None:
+        from pathlib import Path
+
+        from ..body.texture import MAMMAL_UV_TEXTURES
+        from ..errors import InputNotFoundError
+
+        if str(path) not in MAMMAL_UV_TEXTURES and not Path(str(path)).expanduser().is_file():
+            raise InputNotFoundError(f"body.texture_path: texture image not found: {path} (an image path, or one of "
+                                     f"{', '.join(MAMMAL_UV_TEXTURES)}: a texture of the real-asset folder)")
+
+
 def check_config(cfg: Any, groups: Iterable[str]) -> None:
     """Check the keys (:func:`check_keys`) and values of ``groups`` (keys of :data:`GROUPS`) that ``cfg``
     has; the first bad one raises :class:`ConfigError` (``<key> must be <what>, got <value>``)."""
     groups = list(groups)
     check_keys(cfg, groups)
+    if "data" in groups:
+        check_body_texture(cfg)
     for group in groups:
         for rule in GROUPS[group]:
             value = _lookup(cfg, rule.key)
@@ -353,4 +382,5 @@ def check_config(cfg: Any, groups: Iterable[str]) -> None:
                 check_value(rule, value)
 
 
-__all__ = ["COMPONENT_NODES", "GROUPS", "Rule", "SCHEMAS", "check_config", "check_keys", "check_value"]
+__all__ = ["COMPONENT_NODES", "GROUPS", "MAMMAL_UV_BODIES", "Rule", "SCHEMAS", "check_body_texture", "check_config",
+           "check_keys", "check_value"]
