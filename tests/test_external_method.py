@@ -73,9 +73,23 @@ def export_dir(ball_root, tmp_path_factory):
     return tmp / "exp"
 
 
+def _methods():
+    """The methods rendered into the export: the tiny network (random init: its masks stay below
+    0.5, IoU 0) and the example plug-in's ellipsoid (a real silhouette, IoU > 0)."""
+    from test_method_contract import _example_plugin
+
+    return {"tiny": _tiny_method(), "ellipsoid": _example_plugin()}
+
+
 @pytest.fixture(scope="module")
-def renders_dir(export_dir, tmp_path_factory):
-    return render_export(export_dir, tmp_path_factory.mktemp("renders") / "tiny", _tiny_method())
+def renders_dirs(export_dir, tmp_path_factory):
+    base = tmp_path_factory.mktemp("renders")
+    return {name: render_export(export_dir, base / name, m) for name, m in _methods().items()}
+
+
+@pytest.fixture(scope="module")
+def renders_dir(renders_dirs):
+    return renders_dirs["tiny"]
 
 
 def test_export_holds_the_inputs_and_cameras_evaluate_methods_uses(ball_root, export_dir):
@@ -113,23 +127,29 @@ def test_export_holds_the_inputs_and_cameras_evaluate_methods_uses(ball_root, ex
             assert rec["distance_to_origin"] == pytest.approx(2.22, rel=1e-5)
 
 
-def test_round_trip_scores_equal_direct_scoring(ball_root, renders_dir, tmp_path):
-    direct = evaluate_methods({"tiny": _tiny_method()}, str(ball_root), EvalConfig(**EVAL), progress=False)["tiny"]
-    r = _cli("evaluate", f"data_root={ball_root}", "~methods", f"+methods.ext={{name: external_renders, root: "
-             f"{renders_dir}}}", f"out={tmp_path / 'ev'}", *EVAL_ARGS, tmp=tmp_path)
+def test_round_trip_scores_equal_direct_scoring(ball_root, renders_dirs, tmp_path):
+    direct = evaluate_methods(_methods(), str(ball_root), EvalConfig(**EVAL), progress=False)
+    specs = [f"+methods.ext_{n}={{name: external_renders, root: {p}}}" for n, p in renders_dirs.items()]
+    r = _cli("evaluate", f"data_root={ball_root}", "~methods", *specs, f"out={tmp_path / 'ev'}", *EVAL_ARGS, tmp=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    ext = json.loads((tmp_path / "ev" / "all_methods.json").read_text())["ext"]
-    assert ext["count"] == direct["count"] == 6
-    assert ext["psnr"] == pytest.approx(direct["psnr"], abs=0.02)  # 8-bit PNG of the renders
-    assert ext["ssim"] == pytest.approx(direct["ssim"], abs=2e-3)
-    assert ext["iou"] == pytest.approx(direct["iou"], abs=1e-2)
+    scored = json.loads((tmp_path / "ev" / "all_methods.json").read_text())
     rows = list(csv.DictReader(open(tmp_path / "ev" / "per_view.csv")))
-    assert {row["method"] for row in rows} == {"ext"}  # no ext@blank / ext@shuffled: controls not available
-    got = [float(row["psnr"]) for row in rows]
-    assert np.allclose(got, direct["per_view"]["psnr"], atol=0.05)
-    assert [(int(row["scene"]), int(row["view"])) for row in rows] == [tuple(v) for v in direct["per_view"]["views"]]
-    assert "ext: controls not available" in (tmp_path / "ev" / "summary.md").read_text()
-    assert ext["input_controls_status"].startswith("controls not available")
+    # no ext_*@blank / ext_*@shuffled rows: controls not available
+    assert {row["method"] for row in rows} == {f"ext_{n}" for n in direct}
+    summary = (tmp_path / "ev" / "summary.md").read_text()
+    assert direct["ellipsoid"]["iou"] > 0.05  # a silhouette that overlaps the hull, so IoU is compared for real
+    for name, want in direct.items():
+        ext = scored[f"ext_{name}"]
+        assert ext["count"] == want["count"] == 6
+        assert ext["psnr"] == pytest.approx(want["psnr"], abs=0.02)  # 8-bit PNG of the renders
+        assert ext["ssim"] == pytest.approx(want["ssim"], abs=2e-3)
+        assert ext["iou"] == pytest.approx(want["iou"], abs=1e-2)
+        mine = [row for row in rows if row["method"] == f"ext_{name}"]
+        assert np.allclose([float(row["psnr"]) for row in mine], want["per_view"]["psnr"], atol=0.05)
+        assert np.allclose([float(row["iou"]) for row in mine], want["per_view"]["iou"], atol=0.02)
+        assert [(int(row["scene"]), int(row["view"])) for row in mine] == [tuple(v) for v in want["per_view"]["views"]]
+        assert f"ext_{name}: controls not available" in summary
+        assert ext["input_controls_status"].startswith("controls not available")
 
 
 def _manifest_cameras(s, size=32):
