@@ -137,6 +137,17 @@ def test_pixel_batch_equals_the_whole_render_at_those_pixels(crop):
             net.render(tri, cams, torch.full((2, 4, 2), 3.2))
 
 
+def test_mixed_precision_renders_in_float32():
+    """Under autocast (the paper configs train in bf16) the networks run in bf16 and the splatting in float32."""
+    net = _net().train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        tri = _encode(net)
+        out = net.render(tri, _ring(1, 16))
+    assert out["rgb"].dtype == torch.float32 and torch.isfinite(out["rgb"]).all()
+    out["rgb"].mean().backward()
+    assert net.encoder.patch.weight.grad is not None
+
+
 def test_a_few_steps_on_one_scene_reduce_the_loss():
     net = _net(renderer={"crop_pixels": True}).train()
     cams = _ring(2, 24)

@@ -93,7 +93,7 @@ class TriplaneGaussianRenderer(nn.Module):
             raise ConfigError(f"volume_renderer triplane_gaussians needs the Gaussian head field (model.field.name: "
                               f"gaussian_mlp); the field returned no {missing}")
         g = {k: v.float() for k, v in g.items()}
-        g["points"] = points
+        g["points"] = points.float()
         g["means"] = points + g.pop("offset")
         return g
 
@@ -113,8 +113,8 @@ class TriplaneGaussianRenderer(nn.Module):
         normals = self.normals if normals is None else normals
         bg = torch.tensor(background_color(self.background if background is None else background),
                           dtype=torch.float32, device=triplanes.device)
-        with torch.autocast(triplanes.device.type, enabled=False):
-            g = self.gaussians(field, triplanes)
+        g = self.gaussians(field, triplanes)  # under autocast the networks may run in half precision
+        with torch.autocast(triplanes.device.type, enabled=False):  # the splatting runs in float32
             outs = [self._render_scene({k: x[i] for k, x in g.items()}, cams[i].to(triplanes.device, torch.float32),
                                        None if pixels is None else pixels[i].float(), normals) for i in range(b)]
         out = {k: torch.stack([o[k] for o in outs]) for k in outs[0]}

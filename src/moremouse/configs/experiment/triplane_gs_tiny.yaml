@@ -11,5 +11,5 @@ defaults:
   - override /stage2: none
 experiment_name: triplane_gs_tiny
 optim:
-  lr: 2.0e-3             # ours (from scratch; the paper's 1e-6 fine-tunes a pretrained model): a quick CPU
-                         # check, 4e-3 (optim/tiny.yaml) made the tiny point set collapse more often (docs)
+  lr: 2.0e-3             # ours, not screened (from scratch; the paper's 1e-6 fine-tunes a pretrained model):
+                         # half of optim/tiny.yaml's 4e-3, since every step also moves the Gaussians' positions
