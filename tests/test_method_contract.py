@@ -55,20 +55,21 @@ def _mean_target():
     return MeanTargetBaseline(generation=tiny_generation(resolution=16), num_frames=2, scene_source=BallSource())
 
 
-def _tiny_net():
+def _tiny_net(**overrides):
     from omegaconf import OmegaConf
 
     import moremouse.configs
     from moremouse.models import MoReMouseNet
 
     torch.manual_seed(0)
-    return MoReMouseNet.from_config(OmegaConf.load(Path(moremouse.configs.__file__).parent / "model" / "tiny.yaml")).eval()
+    tiny = OmegaConf.load(Path(moremouse.configs.__file__).parent / "model" / "tiny.yaml")
+    return MoReMouseNet.from_config(tiny, **overrides).eval()
 
 
-def _moremouse():
+def _moremouse(**overrides):
     from moremouse.baselines import MoReMouseMethod
 
-    return MoReMouseMethod(net=_tiny_net())
+    return MoReMouseMethod(net=_tiny_net(**overrides))
 
 
 def _moremouse_without_checkpoint(tmp: Path):
@@ -91,6 +92,7 @@ BUILTIN_METHOD_CASES: List[MethodCase] = [
     MethodCase("template", _template),
     MethodCase("mean_target", _mean_target),
     MethodCase("moremouse", _moremouse, missing_weights=_moremouse_without_checkpoint),
+    MethodCase("moremouse_input_view_frame", lambda: _moremouse(frame="input_view")),
     MethodCase("example_plugin_ellipsoid", _example_plugin),
 ]
 

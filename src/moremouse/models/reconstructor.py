@@ -215,7 +215,7 @@ class MoReMouseNet(nn.Module):
         if self.frame == "world":
             return self.render(triplanes, cameras, pixels, **kwargs)
         if input_R is None:
-            raise ValueError("this model reconstructs in the input-view frame (model.frame=input_view): "
+            raise ConfigError("this model reconstructs in the input-view frame (model.frame=input_view): "
                              "pass the input camera's rotation to render world-frame target cameras")
         # X_model = Q · X_world with Q = R_input: the input camera gets rotation I
         b = triplanes.shape[0]
