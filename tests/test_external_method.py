@@ -248,3 +248,18 @@ def test_external_method_meets_the_contract_on_its_export(renders_dir):
     report = check_method(ExternalRenders(str(renders_dir), resize=True), calls)
     assert report.ok, report.summary()
     assert report.notes["input_camera=None"] == "works"
+
+
+def test_export_at_another_resolution_and_fewer_scenes(ball_root, tmp_path):
+    from moremouse.evaluation.export import export_eval
+
+    doc = export_eval(str(ball_root), tmp_path / "x", EvalConfig(**{**EVAL, "resolution": 16, "max_scenes": 1}),
+                      progress=False)
+    assert doc["num_scenes"] == 1 and len(doc["scenes"]) == 1 and doc["target_size"] == [16, 16]
+    assert doc["eval"]["resolution"] == 16 and doc["eval"]["max_scenes"] == 1
+    cams = json.loads((tmp_path / "x" / doc["scenes"][0]["dir"] / "cameras.json").read_text())
+    assert all(r["width"] == r["height"] == 16 for r in cams["targets"])
+    assert cams["input"]["width"] == 32  # the input keeps the preprocessed input size
+    ds, _ = eval_dataset(str(ball_root), EvalConfig(**EVAL))
+    K = ds[0]["target_K"]
+    assert torch.allclose(_cameras(cams).K[:, :2], K[:, :2] * 0.5)  # intrinsics of the 16x16 views
