@@ -127,6 +127,7 @@ def test_export_holds_the_inputs_and_cameras_evaluate_methods_uses(ball_root, ex
             assert rec["distance_to_origin"] == pytest.approx(2.22, rel=1e-5)
 
 
+@pytest.mark.slow  # runs moremouse-eval end to end (a CLI process)
 def test_round_trip_scores_equal_direct_scoring(ball_root, renders_dirs, tmp_path):
     direct = evaluate_methods(_methods(), str(ball_root), EvalConfig(**EVAL), progress=False)
     specs = [f"+methods.ext_{n}={{name: external_renders, root: {p}}}" for n, p in renders_dirs.items()]
@@ -263,3 +264,18 @@ def test_export_at_another_resolution_and_fewer_scenes(ball_root, tmp_path):
     ds, _ = eval_dataset(str(ball_root), EvalConfig(**EVAL))
     K = ds[0]["target_K"]
     assert torch.allclose(_cameras(cams).K[:, :2], K[:, :2] * 0.5)  # intrinsics of the 16x16 views
+
+
+def test_embedding_renders_all_or_none(renders_dir, tmp_path):
+    bad = _copy(renders_dir, tmp_path / "r")
+    scenes = json.loads((bad / "manifest.json").read_text())["scenes"]
+    files = [(bad / s["dir"], render_files(v)) for s in scenes for v in s["target_views"]]
+    for folder, names in files:
+        shutil.copy(folder / names["rgb"], folder / names["embedding"])
+    s = scenes[0]
+    out = ExternalRenders(str(bad)).predict(torch.ones(32, 32, 3), torch.ones(32, 32, 1), _manifest_cameras(s),
+                                            scene=s["scene"], target_views=s["target_views"])
+    assert torch.equal(out["embedding"], out["rgb"])  # the copied PNGs (no alpha): read back unchanged
+    (files[-1][0] / files[-1][1]["embedding"]).unlink()
+    with pytest.raises(InputNotFoundError, match="embedding renders for some views only; 1 missing"):
+        ExternalRenders(str(bad))
