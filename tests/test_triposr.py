@@ -84,6 +84,10 @@ def test_missing_weights_one_clear_error(tmp_path):
         load_triposr_checkpoint(tmp_path)
     with pytest.raises(InputNotFoundError, match="model.pretrained_triposr"):
         MoReMouseNet.from_config(_model_cfg("triposr_tiny"), pretrained_triposr=str(tmp_path / "nope"))
+    from moremouse.baselines.contract_check import check_missing_weights
+
+    check_missing_weights(lambda: MoReMouseNet.from_config(_model_cfg("triposr_tiny"), pretrained_triposr=str(tmp_path)),
+                          mentions=[str(tmp_path), "download"])
 
 
 # -- an independent TripoSR forward (tsr/models/*: Transformer1D, TriplaneUpsampleNetwork, NeRFMLP,
@@ -244,12 +248,14 @@ def test_paper_size_experiment_composes_and_instantiates():
 
 
 @pytest.mark.slow
-def test_tiny_tuned_trains_and_loads_as_a_method(tmp_path):
-    """A few CPU steps of experiment=triposr_tuned_tiny, then the checkpoint through the `moremouse` baseline."""
-    from moremouse.registry import build
+def test_tiny_tuned_trains_and_loads_as_a_method(tmp_path, shared_cache):
+    """A few CPU steps of experiment=triposr_tuned_tiny, then the checkpoint through the `moremouse`
+    baseline (the evaluation's method entry) and the method contract check."""
+    from moremouse.baselines.contract_check import check_method
+    from moremouse.registry import build_from_cfg
 
     run = tmp_path / "run"
-    env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache), OMP_NUM_THREADS="1")
     args = ["experiment=triposr_tuned_tiny", f"hydra.run.dir={run}", "trainer.max_steps=3", "final_eval=false",
             "data.generation.num_frames=12", "data.generation.resolution=32", "data.generation.scenes_per_shard=2",
             "data.generation.train.max_frames=2", "data.generation.train.sets_per_frame=1",
@@ -261,10 +267,11 @@ def test_tiny_tuned_trains_and_loads_as_a_method(tmp_path):
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
     ckpt = run / "checkpoints" / "last.ckpt"
     assert ckpt.is_file() and not (run / "stage2").exists()
-    method = build("baseline", {"name": "moremouse", "ckpt_path": str(ckpt), "label": "TripoSR-Tuned (tiny)"})
+    method = build_from_cfg("baseline", {"name": "moremouse", "ckpt_path": str(ckpt), "label": "TripoSR-Tuned (tiny)"})
     assert method.label == "TripoSR-Tuned (tiny)" and method.net.frame == "input_view"
     K = torch.tensor([[[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]])
     cam = Cameras(K=K, R=torch.eye(3)[None], t=torch.tensor([[0, 0, 2.2]]), width=32, height=32)
     out = method.predict(torch.rand(32, 32, 3), torch.ones(32, 32, 1), cam, cam)
     assert out["rgb"].shape == (1, 32, 32, 3) and out["mask"].shape == (1, 32, 32, 1)
     assert torch.isfinite(out["rgb"]).all()
+    check_method(method, name="TripoSR-Tuned (tiny)")
