@@ -68,6 +68,7 @@ BUILTIN_PACKAGES = (
 DEFERRED_BUILTINS = {
     ("dataset", "dense_view_datamodule"): "moremouse.data.datamodule",
     ("system", "moremouse"): "moremouse.systems",
+    ("system", "agam"): "moremouse.avatar.system",
 }
 
 ENTRY_POINT_GROUP = "moremouse.plugins"

@@ -38,6 +38,10 @@ def run(cfg: DictConfig) -> dict:
     # config types / sizes, run-folder lock, resume check, then config.yaml or config-resume-N.yaml (run_guard.py)
     guard = open_run(cfg)
     run_dir = guard.run_dir
+    if cfg.get("system") == "agam":  # the Gaussian avatar: trained on a capture, one stage (moremouse.avatar.train)
+        from ..avatar.train import run_agam
+
+        return run_agam(cfg, run_dir)
     L.seed_everything(int(cfg.seed), workers=True)
     dm = build_from_cfg("dataset", {"name": cfg.data.name}, data=cfg.data, body=cfg.body, pose_prior=cfg.pose_prior,
                         data_dir=str(cfg.paths.data_dir))
