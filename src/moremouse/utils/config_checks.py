@@ -126,22 +126,8 @@ _AVATAR = (
     Rule("avatar_data.num_frames", min=1, null=True),
 )
 
-#: the Gaussian avatar (system agam, configs/avatar/*.yaml, avatar_data in configs/experiment/agam*.yaml)
-_AVATAR = (
-    Rule("avatar.uv_resolution", min=2),
-    Rule("avatar.depth", min=1),
-    Rule("avatar.base_channels", min=1),
-    Rule("avatar.style_dim", min=1),
-    Rule("avatar_data.holdout_frames", "number", min=0, max=0.99),
-    Rule("avatar_data.views_per_step", min=1),
-    Rule("avatar_data.val_frames", min=1),
-    Rule("avatar_data.eval_frames", min=1, null=True),
-    Rule("avatar_data.num_frames", min=1, null=True),
-)
-
 #: rule groups by command
 GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER}
-GROUPS["train"] = GROUPS["train"] + _AVATAR
 GROUPS["train"] = GROUPS["train"] + _AVATAR
 
 _KIND_NAMES = {"int": "an integer", "number": "a number", "bool": "true or false",
@@ -247,18 +233,6 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
 # the avatar: = the options of moremouse.avatar.model.AGAMAvatar (+ loss) / AvatarLoss / the avatar data
 # module (tests/test_avatar.py keeps them equal)
 SCHEMAS["avatar"] = ("uv_resolution", "networks", "base_channels", "depth", "style_dim", "max_channels", "pose_code",
-                     "embedding", "texel_bias", "offset_scale_mm", "init_opacity", "init_scale", "init_color",
-                     "init_texture", "background", "splatter", "loss")
-SCHEMAS["avatar.loss"] = ("l1", "ssim", "lpips", "tv", "offset", "mask", "lpips_trunk")
-SCHEMAS["avatar_data"] = ("root", "synthetic", "frame_range", "num_frames", "holdout_frames", "holdout_cameras",
-                          "views_per_step", "val_frames", "eval_frames", "lpips_trunk", "num_workers", "seed")
-SCHEMAS["avatar_data.synthetic"] = ("num_frames", "fps", "seed", "image_size", "calibration", "calibration_size",
-                                    "keep_distortion", "arena_center", "background", "frames_per_call",
-                                    "save_vertices", "progress", "renderer", "preview")
-
-# the avatar: = the options of moremouse.avatar.model.AGAMAvatar (+ loss) / AvatarLoss / the avatar data
-# module (tests/test_avatar.py keeps them equal)
-SCHEMAS["avatar"] = ("uv_resolution", "networks", "base_channels", "depth", "style_dim", "max_channels", "pose_code",
                      "embedding", "texel_bias", "bias_gain", "offset_scale_mm", "init_opacity", "init_scale",
                      "init_thickness", "init_color", "init_texture", "background", "splatter", "loss")
 SCHEMAS["avatar.loss"] = ("l1", "ssim", "lpips", "tv", "offset", "mask", "lpips_trunk")
@@ -284,8 +258,6 @@ _SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + [k for 
                   "eval": ["eval"], "train": ["optim", "checkpoint", "stage2.optim", "stage2.checkpoint", "loss", "stage2.loss",
                             "trainer", "model", "model.encoder", "model.decoder", "model.field", "model.renderer",
                             "stage2.model.renderer"]}
-
-_SCHEMA_GROUPS["train"] += ["avatar", "avatar.loss", "avatar_data", "avatar_data.synthetic"]
 
 _SCHEMA_GROUPS["train"] += ["avatar", "avatar.loss", "avatar_data", "avatar_data.synthetic"]
 
