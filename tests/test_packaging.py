@@ -20,7 +20,8 @@ def installed(tmp_path_factory):
 #: console module -> (its task_name, a key only its composed config has)
 MAINS = {"train": ("train", "stage2"), "capture": ("capture", "arena_center"), "embed": ("embed", "geodesic"),
          "render": ("render", "preview_scenes"), "evaluate": ("eval", "methods"), "eval_real": ("eval_real", "real"),
-         "reconstruct": ("reconstruct", "segmenter")}
+         "reconstruct": ("reconstruct", "segmenter"), "export_eval": ("export_eval", "data_root"),
+         "fit_mesh": ("fit_mesh", "mesh")}
 
 
 @pytest.mark.parametrize("module", sorted(MAINS))
