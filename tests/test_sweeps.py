@@ -13,7 +13,20 @@ from hydra import compose, initialize_config_module
 import torch
 from omegaconf import OmegaConf
 
-EXPERIMENTS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "configs" / "experiment").glob("*.yaml"))
+EXPERIMENT_DIR = Path(__file__).resolve().parents[1] / "configs" / "experiment"
+EXPERIMENTS = sorted(p.stem for p in EXPERIMENT_DIR.glob("*.yaml"))
+
+
+def _one_stage(name):
+    """True when the experiment's defaults pick ``stage2: none`` (e.g. triplane_gs_*: Gaussian
+    splatting, no NeRF samples, no DMTet stage). Those are composed here; their own tests train
+    them through the CLI (tests/test_triplane_gs.py)."""
+    defaults = OmegaConf.load(EXPERIMENT_DIR / f"{name}.yaml").get("defaults") or []
+    return any(OmegaConf.is_dict(d) and d.get("override /stage2") == "none" for d in defaults)
+
+
+#: the two-stage (NeRF, then DMTet) experiments that the multiruns below train
+TWO_STAGE = [e for e in EXPERIMENTS if not _one_stage(e)]
 
 
 def _compose(overrides):
@@ -114,8 +127,9 @@ PAPER_CPU = ["body=procedural", "trainer=cpu", "data.loader.batch_size=2", "++mo
              "model.decoder.num_heads=2", "model.decoder.head_dim=16", "++model.decoder.cross_attention_dim=32",
              "model.patch_size=32", "model.patch_stride=1", "model.render_resolution=32",
              "stage2.model.render_resolution=32", "loss.terms.lpips.allow_random_trunk=true"]
-#: every experiment file lands in exactly one of the two sweeps
-SWEEPS = {"cpu": ("glob(*,exclude=paper_*)", TINY), "paper": ("glob(paper_*)", PAPER_CPU)}
+#: every two-stage experiment file lands in exactly one of the two sweeps
+SWEEPS = {"cpu": (",".join(e for e in TWO_STAGE if not e.startswith("paper_")), TINY),
+          "paper": (",".join(e for e in TWO_STAGE if e.startswith("paper_")), PAPER_CPU)}
 
 
 def _cli(module, args, tmp, cache):
@@ -148,11 +162,11 @@ def train_sweep(tmp_path_factory, shared_cache):
 
 @pytest.mark.slow
 def test_multirun_covers_every_experiment_file(train_sweep):
-    assert sorted(train_sweep) == EXPERIMENTS and len(EXPERIMENTS) >= 5
+    assert sorted(train_sweep) == TWO_STAGE and len(TWO_STAGE) >= 5
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("experiment", TWO_STAGE)
 def test_multirun_job_trained_both_stages(train_sweep, experiment):
     run = train_sweep[experiment]
     cfg = OmegaConf.load(run / "config.yaml")
