@@ -28,7 +28,7 @@ FAST = dict(iterations=(10, 20, 80))
 def proc():
     from moremouse.registry import build
 
-    return build("body", "procedural", target_vertices=1500)
+    return build("body", "procedural", resolution=2.8)  # ~1500 vertices, cached after the first build
 
 
 def posed(body, seed: int = 1, frame: int = 60, bones: float = 0.3):
@@ -129,6 +129,7 @@ def mammal(assets_root):
     return build("body", "mammal", drop_mouth_interior=True)
 
 
+@pytest.mark.assets
 def test_mammal_full_topology_target(mammal):
     """A 14522-vertex target (with the mouth interior) fits the 13060-vertex body."""
     from moremouse.registry import build
@@ -143,6 +144,7 @@ def test_mammal_full_topology_target(mammal):
     assert np.linalg.norm(v_full - target, axis=1).mean() < 0.6
 
 
+@pytest.mark.assets
 def test_real_frame0_fit_residual(mammal, assets_root):
     from moremouse.capture.real import load_frame0_fit
 
@@ -170,13 +172,14 @@ def _write_obj(path: Path, v: np.ndarray, f: np.ndarray) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_cli_writes_params_and_report(proc, tmp_path):
     from moremouse.body import PoseParams
 
     _, target = posed(proc)
     mesh = _write_obj(tmp_path / "target.obj", target, proc.faces.numpy())
     out = tmp_path / "fit" / "psi.npz"
-    p = _cli([f"mesh={mesh}", f"out={out}", "body=procedural", "body.target_vertices=1500",
+    p = _cli([f"mesh={mesh}", f"out={out}", "body=procedural", "body.resolution=2.8",
               "fit.iterations=[10,20,80]"], tmp_path)
     assert p.returncode == 0, p.stderr[-2000:]
     summary = json.loads(p.stdout.strip().splitlines()[-1])
@@ -190,7 +193,7 @@ def test_cli_writes_params_and_report(proc, tmp_path):
     assert np.linalg.norm(v - target, axis=1).mean() == pytest.approx(report["residual_mm"]["mean"], abs=1e-3)
 
     small = _write_obj(tmp_path / "small.obj", target[:100], np.array([[0, 1, 2]]))
-    p = _cli([f"mesh={small}", f"out={tmp_path / 'x.npz'}", "body=procedural", "body.target_vertices=1500"], tmp_path)
+    p = _cli([f"mesh={small}", f"out={tmp_path / 'x.npz'}", "body=procedural", "body.resolution=2.8"], tmp_path)
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert p.returncode == 2 and len(lines) == 1 and "not the body's topology" in lines[0], p.stderr[-2000:]
     assert not (tmp_path / "x.npz").exists()
