@@ -62,16 +62,16 @@ def test_every_key_registered_with_contract_and_missing_dependency_errors(upstre
 
 
 def test_listing_shows_status(upstream_site, tmp_path):
-    out = _run("from moremouse.cli.list_components import main; main(['baseline'])", upstream_site, tmp_path)
-    lines = {ln.split("\t")[0]: ln.split("\t") for ln in out.splitlines()}
+    code = ("import inspect; from moremouse.cli.list_components import main; main(['baseline']); "
+            "from moremouse.registry import REGISTRY; print('DOC', REGISTRY.find('baseline', 'lgm').__doc__.splitlines()[0])")
+    out = _run(code, upstream_site, tmp_path)
+    lines = {ln.split("\t")[0]: ln.split("\t") for ln in out.splitlines() if "\t" in ln}
     for k in KEYS:
         assert lines[k][1] == "plugin:moremouse-upstream" and lines[k][2].startswith("missing: "), lines[k]
     assert lines["template"] == ["template", "builtin"]  # built-ins without status() are unchanged
-    assert "weights TripoSR model.ckpt" in lines["triposr_official"][2]
-    full = _run("from moremouse.cli.list_components import format_registry; print(format_registry())",
-                upstream_site, tmp_path)
-    row = next(ln for ln in full.splitlines() if ln.strip().startswith("lgm "))
-    assert "never run here" in row and "[missing: " in row, row
+    assert lines["triposr_official"][2] == "missing: weights TripoSR model.ckpt", lines["triposr_official"]
+    assert "CUDA" in lines["lgm"][2] and "packages core, mvdream" in lines["lgm"][2], lines["lgm"]
+    assert "never run here" in out.split("DOC", 1)[1]  # the full listing shows this summary line
 
 
 def test_status_with_weights_present_names_only_what_is_left(tmp_path):
@@ -79,22 +79,32 @@ def test_status_with_weights_present_names_only_what_is_left(tmp_path):
 
     ckpt = tmp_path / "model.ckpt"
     ckpt.write_bytes(b"")  # presence is what status checks; loading is the mapping's job
-    assert TripoSROfficial.status(weights=str(ckpt)) == "available" or "module" in TripoSROfficial.status(
-        weights=str(ckpt))
-    assert "weights" in TripoSROfficial.status(weights=str(tmp_path / "absent.ckpt"))
+    have_mapping = (ROOT / "src" / "moremouse" / "models" / "triposr_weights.py").exists()
+    assert TripoSROfficial.status(weights=str(ckpt)) == ("available" if have_mapping else
+                                                         "missing: module moremouse.models.triposr_weights")
+    assert TripoSROfficial.status(weights=str(tmp_path / "absent.ckpt")).endswith("weights TripoSR model.ckpt")
 
 
 def _scene():
     """A small asymmetric mesh (scene frame, mouse-sized), a preprocessed input camera (zoomed and
     off-centre principal point) and three target cameras."""
-    import trimesh
-
     from moremouse.cameras import orthogonal_eval_rig, sphere_rig
 
-    m = trimesh.creation.icosphere(subdivisions=2)
-    v = torch.tensor(m.vertices, dtype=torch.float32) * torch.tensor([0.12, 0.3, 0.1])
+    n_lat, n_lon = 8, 12  # a latitude-longitude sphere (poles + rings), built here to keep the test light
+    lat = torch.linspace(0, math.pi, n_lat + 1)[1:-1]
+    lon = torch.arange(n_lon) * (2 * math.pi / n_lon)
+    ring = torch.stack([torch.sin(lat)[:, None] * torch.cos(lon), torch.sin(lat)[:, None] * torch.sin(lon),
+                        torch.cos(lat)[:, None].expand(-1, n_lon)], -1).reshape(-1, 3)
+    v = torch.cat([torch.tensor([[0.0, 0.0, 1.0]]), ring, torch.tensor([[0.0, 0.0, -1.0]])])
+    idx = lambda i, j: 1 + i * n_lon + j % n_lon  # noqa: E731
+    faces = [[0, idx(0, j), idx(0, j + 1)] for j in range(n_lon)]
+    faces += [[len(v) - 1, idx(n_lat - 2, j + 1), idx(n_lat - 2, j)] for j in range(n_lon)]
+    for i in range(n_lat - 2):
+        for j in range(n_lon):
+            faces += [[idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)], [idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]]
+    f = torch.tensor(faces, dtype=torch.long)
+    v = v * torch.tensor([0.12, 0.3, 0.1])
     v[:, 0] += 0.08 * (v[:, 1] > 0.1).float()  # a bent "head": no mirror symmetry
-    f = torch.tensor(m.faces, dtype=torch.long)
     inp = sphere_rig(num_views=7, resolution=48)[[5]]
     K = inp.K.clone()
     K[0, :2, :] *= 1.3  # preprocessing zoom and shift: A · K
@@ -133,28 +143,32 @@ def test_placement_of_an_input_view_mesh_matches_the_scene_mesh():
     assert torch.allclose(p.inverse_points(p.points(v_up)), v_up, atol=1e-5)
 
 
-def test_placement_general_image_map_keeps_the_input_view_silhouette():
-    """General case: the method re-fits our image (its own resolution, foreground fraction and centring,
-    via preprocess_input: other zoom, principal point moved); the placed mesh seen by the upstream
-    camera in its image gives, mapped back to our pixels, our input silhouette (IoU > 0.93 at 48 px).
-    The upstream FoV is our preprocessed camera's: with another FoV an upstream method's own perspective
-    differs from the photo's, which no similarity undoes (0.79 with LGM's 49.1° here, README)."""
-    from moremouse.data.preprocess import preprocess_input, warp_affine
+def test_placement_general_image_map_keeps_the_input_view_projection():
+    """General case: the method re-fits our image (its own size, foreground fraction and centring via
+    preprocess_input: zoom and a principal point far off the object). Every vertex of the placed mesh,
+    seen by the upstream camera and mapped back through B⁻¹, must land where our input camera sees the
+    scene mesh: within 0.1 px at 48 px (measured 0.03) when the upstream focal length matches ours
+    after B; with the axis-parallel (weak-perspective) variant the error is several times larger.
+    With another FoV the method's own perspective differs from the photo's, which no similarity
+    undoes (LGM's 49.1° here: ~4 px max, ~0.9 px mean; STATUS.md)."""
+    from moremouse.data.preprocess import preprocess_input
     from moremouse_upstream.alignment import look_at_view, place
 
     v, f, inp, _ = _scene()
     ours = _render(v, f, inp)
-    fov = math.degrees(2 * math.atan(24 / float(inp.K[0, 0, 0])))
-    view = look_at_view((0.0, 0.0, 1.5), (0.0, 1.0, 0.0), fov, 40)  # LGM's pose convention at 40 px
     _, _, B = preprocess_input(ours["rgb"][0], ours["alpha"][0], fraction=0.8, out_size=(40, 40), apply_mask=True)
-    p = place(view, B, inp)
-    v_up = p.inverse_points(v)
-    assert torch.allclose(p.points(v_up), v, atol=1e-5)
-    up = _render(v_up, f, view.cameras())["alpha"][0]
-    back = warp_affine(up[None], torch.linalg.inv(B)[None], (48, 48))[0]  # upstream pixels -> ours
-    m1, m2 = back[..., 0] > 0.5, ours["alpha"][0, ..., 0] > 0.5
-    iou = float((m1 & m2).sum()) / float((m1 | m2).sum())
-    assert iou > 0.93, iou
+    fov = math.degrees(2 * math.atan(20 / (float(B[0, 0]) * float(inp.K[0, 0, 0]))))  # K_eq focal = ours
+    view = look_at_view((0.0, 0.0, 1.5), (0.0, 1.0, 0.0), fov, 40)  # LGM's pose convention at 40 px
+    uv_ours = inp.project(v)[0][0]
+    errs = {}
+    for off_axis in (True, False):
+        p = place(view, B, inp, off_axis=off_axis)
+        v_up = p.inverse_points(v)
+        assert torch.allclose(p.points(v_up), v, atol=1e-5)
+        uv_up = view.cameras().project(v_up)[0][0]
+        back = torch.cat([uv_up, torch.ones(len(v), 1)], -1) @ torch.linalg.inv(B).T  # upstream px -> ours
+        errs[off_axis] = float((back[:, :2] - uv_ours).norm(dim=-1).max())
+    assert errs[True] < 0.1 and errs[False] > 3 * errs[True], errs
 
 
 def test_gaussian_placement_rotates_and_scales_covariances():
@@ -173,6 +187,35 @@ def test_gaussian_placement_rotates_and_scales_covariances():
     assert torch.allclose(covariance_3d(rotmat_to_quat(Rp)[None], torch.ones(1, 3)), torch.eye(3)[None], atol=1e-5)
 
 
+def test_input_conversion_and_output_rendering_helpers():
+    """What every adapter shares: the input re-fitted to the method's size / fraction / background,
+    and placed upstream Gaussians / meshes rendered by the project's renderers (shapes, coverage)."""
+    from moremouse_upstream.alignment import Placement
+    from moremouse_upstream.base import render_gaussians, render_mesh
+    from moremouse_upstream.methods import LGMMethod, TrellisMethod
+
+    v, f, inp, targets = _scene()
+    ours = _render(v, f, inp)
+    for cls in (LGMMethod, TrellisMethod):
+        m = cls.__new__(cls)  # the conversion needs no upstream code
+        img, mask, B = m.upstream_input(ours["rgb"][0], ours["alpha"][0])
+        assert img.shape == (cls.INPUT_SIZE, cls.INPUT_SIZE, 3) and mask.shape[:2] == img.shape[:2]
+        ys, xs = torch.nonzero(mask[..., 0] > 0.5, as_tuple=True)
+        extent = max(int(ys.max() - ys.min()), int(xs.max() - xs.min())) + 1
+        assert abs(extent / cls.INPUT_SIZE - cls.FRACTION) < 0.06, (cls.key, extent)
+        assert torch.allclose(img[0, 0], torch.tensor(cls.BACKGROUND)), (cls.key, img[0, 0])
+    p = Placement(1.0, torch.eye(3), torch.zeros(3))
+    out = render_mesh(v, f, torch.full((len(v), 3), 0.2), targets, p)
+    assert out["rgb"].shape == (3, 48, 48, 3) and out["mask"].shape == (3, 48, 48, 1)
+    assert torch.equal(out["mesh"]["vertices"], v) and out["mask"].amax() > 0.99
+    g = render_gaussians(v, torch.tensor([[1.0, 0, 0, 0]]).expand(len(v), 4), torch.full((len(v), 3), 0.03),
+                         torch.full((len(v),), 0.9), torch.full((len(v), 3), 0.2), targets, p)
+    fg = g["mask"][..., 0] > 0.95  # composited over white: rgb = 0.2 · alpha + (1 - alpha)
+    assert g["rgb"].shape == (3, 48, 48, 3) and fg.sum() > 100, fg.sum()
+    assert torch.allclose(g["rgb"][fg], torch.tensor(0.2), atol=0.05)
+    assert torch.allclose(g["gaussians"]["means"], v) and g["gaussians"]["opacities"].shape == (len(v),)
+
+
 def test_canonical_yaw_search_recovers_a_known_yaw():
     """A mesh given in a canonical z-up frame, turned by a known yaw into the scene: the silhouette
     search finds that yaw (grid 15°) and its placement renders the scene mesh's silhouette."""
@@ -184,10 +227,14 @@ def test_canonical_yaw_search_recovers_a_known_yaw():
     v_can = (v @ Rz) * 2.5  # canonical frame: unrotated and at another scale (TRELLIS normalises size)
     mask = _render(v, f, inp)["alpha"][0]
 
-    def silhouette(p, cams):
-        return _render(p.points(v_can), f, cams)["alpha"]
+    from moremouse.registry import build
 
-    p, _, score = search_yaw(silhouette, mask, inp, steps=24, resolution=48)
+    hard = build("renderer", "mesh", soft_silhouette=False)
+
+    def silhouette(p, cams):
+        return hard(p.points(v_can), f, cams)["alpha"]
+
+    p, _, score = search_yaw(silhouette, mask, inp, steps=24, resolution=32)
     assert score > 0.85, score
     m1, m2 = silhouette(p, targets)[..., 0] > 0.5, _render(v, f, targets)["alpha"][..., 0] > 0.5
     iou = float((m1 & m2).sum()) / float((m1 | m2).sum())
@@ -207,6 +254,8 @@ def test_triposr_official_runs_end_to_end_with_official_key_names(tmp_path):
     from moremouse_upstream.methods import TripoSROfficial
 
     torch.save(_random_official(TINY), tmp_path / "model.ckpt")
+    from moremouse.baselines.contract_check import default_calls
+
     m = TripoSROfficial(weights=str(tmp_path / "model.ckpt"), model=_model_cfg("triposr_tiny"), device="cpu")
-    report = check_method(m, cuda=False, check_no_input_camera=True)
+    report = check_method(m, default_calls(sizes=((16, 16), (14, 10))), cuda=False, check_no_input_camera=True)
     assert report.ok, report

@@ -7,21 +7,26 @@ preprocessed image) and the paper's normalisation (object centred at the scene o
 FoV). The placement (LRM convention: the reconstruction is expressed relative to the input view)
 is the similarity ``X_scene = s · R · X_up + t`` with
 
-* ``R = R_in^T · R_up``: the upstream input camera's axes become the scene input camera's axes;
+* ``R_in^T · R_up``: the upstream input camera's axes become the scene input camera's axes;
 * depth normalisation: the upstream origin sits at depth ``d_up`` in front of its input camera,
   the scene origin at depth ``z0 = t_in[2]`` in front of ours; a pinhole image fixes an object
   only up to a common scale of size and depth, so the reconstruction is scaled by
   ``σ = z0 / d_up`` (exact: scaling every camera-frame point keeps every projection);
 * image mapping: the upstream image is our preprocessed image mapped by the pixel similarity
   ``B`` (resize / re-centring / re-scaling to the method's foreground fraction), so in our pixels
-  the upstream camera is ``K_eq = B^-1 · K_up``. Where ``K_eq`` differs from ours (other focal
-  length, principal point moved by our centring), the object is scaled about its centre by
-  ``k = f_eq / f_in`` and its centre moved onto our ray through the pixel where the upstream
-  origin appears, at depth ``z0``: exact at the centre's depth, first order around it (weak
-  perspective over the object's depth extent).
+  the upstream camera is ``K_eq = B^-1 · K_up``. The upstream origin appears at our pixel
+  ``p0 = K_eq · t_up / d_up``, on our ray ``q0 = z0 · K_in^-1 · p0``. Where that ray is off our
+  optical axis (our centring moved the principal point), the upstream camera is turned about its
+  centre onto the ray (``turn``: the smallest rotation taking +z to ``q0``; a camera rotation changes
+  the image by a homography, close to the shift in ``B``) and the depth normalisation uses the
+  distance along the ray, ``σ = |q0| / d_up``. Where the focal lengths differ, the object is scaled
+  by ``k = f_eq / f_in`` about its centre: exact at the centre, first order around it; a method whose
+  FoV differs from the photo's sees another perspective than the photo's, which no similarity
+  undoes (README of the plug-in: measured error).
 
-``s = k · σ`` and ``t = R_in^T (z0 · K_in^-1 · p0 - t_in)`` with ``p0`` the upstream origin's
-pixel in our image. When ``K_eq = K_in`` the placement is exact for every point.
+``X_scene = s · R · X_up + t`` with ``s = k · |q0| / d_up``, ``R = R_in^T · turn · R_up`` and
+``t = R_in^T (q0 - t_in)``. When ``K_eq = K_in`` the placement is exact for every point
+(``turn = I``, ``s = σ``).
 """
 
 from __future__ import annotations
@@ -140,7 +145,19 @@ class Placement:
                        cameras.near / self.scale, cameras.far / self.scale)
 
 
-def place(view: UpstreamView, B: Tensor, input_camera: Cameras) -> Placement:
+def _turn_z_to(d: Tensor) -> Tensor:
+    """(3,3) smallest rotation taking +z to the unit vector ``d`` (3,) (Rodrigues)."""
+    z = torch.tensor([0.0, 0.0, 1.0], dtype=d.dtype)
+    axis, c = torch.linalg.cross(z, d), float(d @ z)
+    s = float(axis.norm())
+    if s < 1e-12:
+        return torch.eye(3, dtype=d.dtype)
+    a = axis / s
+    K = torch.tensor([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]], dtype=d.dtype)
+    return torch.eye(3, dtype=d.dtype) + s * K + (1 - c) * K @ K
+
+
+def place(view: UpstreamView, B: Tensor, input_camera: Cameras, off_axis: bool = True) -> Placement:
     """The placement of a reconstruction made under ``view`` from our preprocessed input image.
 
     Args:
@@ -148,6 +165,10 @@ def place(view: UpstreamView, B: Tensor, input_camera: Cameras) -> Placement:
         B: (3,3) pixel similarity from our preprocessed input image to the upstream input image
             (``preprocess_input``'s ``A`` when re-fitting the image for the method).
         input_camera: 1 camera: our input view in the scene frame (K of the preprocessed image).
+        off_axis: where the upstream origin appears off our optical axis, turn the upstream camera
+            (about its centre) onto the ray through it, and normalise by the distance along that ray
+            (a camera rotation changes the image by a homography, close to the shift ``B`` applies);
+            False: keep the optical axes parallel and normalise by depth (weak perspective).
     """
     dt = torch.float64
     K_in, R_in, t_in = input_camera.K[0].to(dt), input_camera.R[0].to(dt), input_camera.t[0].to(dt)
@@ -158,10 +179,11 @@ def place(view: UpstreamView, B: Tensor, input_camera: Cameras) -> Placement:
                          "of their input cameras (> 0)")
     K_eq = torch.linalg.inv(B.to(dt)) @ K_u
     p0 = K_eq @ (t_u / d_u)  # upstream origin's pixel in our preprocessed image (homogeneous, w = 1)
-    q0 = z0 * torch.linalg.inv(K_in) @ p0
+    q0 = z0 * torch.linalg.inv(K_in) @ p0  # its ray in our camera frame, at the scene origin's depth
     k = float(torch.sqrt(K_eq[0, 0] * K_eq[1, 1]) / torch.sqrt(K_in[0, 0] * K_in[1, 1]))
-    scale = k * z0 / d_u
-    R = R_in.T @ R_u
+    turn = _turn_z_to(q0 / q0.norm()) if off_axis else torch.eye(3, dtype=dt)
+    scale = k * float(q0.norm() if off_axis else z0) / d_u
+    R = R_in.T @ turn @ R_u
     t = R_in.T @ (q0 - t_in)
     return Placement(scale, R.float(), t.float())
 

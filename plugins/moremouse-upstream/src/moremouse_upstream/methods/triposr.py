@@ -70,7 +70,7 @@ class TripoSROfficial(UpstreamMethod):
         return out
 
     def __init__(self, weights: Optional[str] = None, model: Optional[Mapping[str, Any]] = None,
-                 device: Optional[str] = None, render_chunk: Optional[int] = None) -> None:
+                 device: Optional[str] = None) -> None:
         """``weights``: path of TripoSR's ``model.ckpt``; ``model``: a model config to use instead of
         ``configs/model/triposr.yaml`` (e.g. a small one with the official key layout in tests)."""
         self.check_available(weights=weights, model=model)
@@ -81,7 +81,6 @@ class TripoSROfficial(UpstreamMethod):
         cfg["pretrained_triposr"] = str(self.weight_paths(weights=weights)[0][1])
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.net = MoReMouseNet.from_config(cfg).to(self.device).eval()
-        self.render_chunk = render_chunk
 
     @torch.no_grad()
     def predict(self, input_rgb: Tensor, input_mask: Tensor, cameras: Cameras,
