@@ -213,6 +213,26 @@ def test_tiny_twin_computes_triposr_forward(tmp_path):
     assert (ours[0] - ours[1]).abs().max() > 0.05
 
 
+def test_legacy_position_interpolation():
+    """pos_interpolation=legacy resamples the 14x14 table to 32x32 as transformers 4.35 (TripoSR's pin):
+    bicubic, scale factor 32.1/14; the installed library's size-based resampling differs slightly."""
+    from moremouse.models.triposr import DinoViTEncoder
+
+    small = dict(hidden_size=8, num_hidden_layers=1, num_attention_heads=2, intermediate_size=16)
+    legacy, new = (DinoViTEncoder(config=small, pos_interpolation=p) for p in ("legacy", "transformers"))
+    new.load_state_dict(legacy.state_dict())
+    table = legacy.model.embeddings.position_embeddings  # (1, 197, 8)
+    tokens = torch.zeros(1, 1 + 32 * 32, 8)
+    got = legacy.model.embeddings.interpolate_pos_encoding(tokens, 512, 512)
+    grid = table[:, 1:].reshape(1, 14, 14, 8).permute(0, 3, 1, 2)
+    want = F.interpolate(grid, scale_factor=(32.1 / 14, 32.1 / 14), mode="bicubic", align_corners=False)
+    assert torch.allclose(got[:, 1:], want.permute(0, 2, 3, 1).reshape(1, -1, 8)) and torch.equal(got[:, :1], table[:, :1])
+    other = new.model.embeddings.interpolate_pos_encoding(tokens, 512, 512)
+    assert other.shape == got.shape and not torch.allclose(other, got, atol=1e-4)
+    x = torch.rand(1, 64, 64, 3)
+    assert legacy(x).shape == (1, 1 + 32 * 32, 8)  # resized to image_size 512
+
+
 def test_safetensors_checkpoint_loads(tmp_path):
     from safetensors.torch import save_file
 

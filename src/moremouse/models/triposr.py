@@ -21,8 +21,10 @@ The renderer differences (box bounds, normalised step, axis convention) are in
 
 from __future__ import annotations
 
+import functools
+import math
 import os
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional
 
 import torch
 import torch.nn.functional as F
@@ -55,14 +57,20 @@ class DinoViTEncoder(ImageEncoder):
         freeze: keep the weights fixed. local_files_only: never download.
         config: ``ViTConfig`` overrides for random init (smaller models in tests).
         gradient_checkpointing: recompute each ViT layer in backward.
+        pos_interpolation: ``legacy`` [TripoSR]: the position-embedding interpolation of
+            transformers 4.35, which TripoSR pins (bicubic with scale factor (S/patch + 0.1) / 14,
+            see :func:`legacy_pos_interpolation`); ``transformers``: the installed library's (bicubic
+            to the target size; a slightly different resampling when S/patch is not a multiple of 14).
 
     forward(images (B,H,W,3) or (B,3,H,W) in [0,1]) -> (B, 1 + (S/patch)², hidden_size).
     """
 
     def __init__(self, pretrained: Optional[str] = None, image_size: int = 512, freeze: bool = False,
                  local_files_only: bool = True, config: Optional[Dict[str, Any]] = None,
-                 gradient_checkpointing: bool = False):
+                 gradient_checkpointing: bool = False, pos_interpolation: str = "legacy"):
         super().__init__(image_size)
+        if pos_interpolation not in ("legacy", "transformers"):
+            raise ConfigError(f"dino_vit: pos_interpolation must be 'legacy' or 'transformers', got {pos_interpolation!r}")
         from transformers import ViTConfig, ViTModel
 
         if pretrained is None:
@@ -76,6 +84,8 @@ class DinoViTEncoder(ImageEncoder):
         if gradient_checkpointing:  # transformers 5 renamed the method
             enable = getattr(self.model, "activation_checkpointing_enable", None)
             (enable or self.model.gradient_checkpointing_enable)()
+        if pos_interpolation == "legacy":  # the instance attribute replaces the library's method
+            self.model.embeddings.interpolate_pos_encoding = legacy_pos_interpolation(self.model.embeddings, patch)
         self.out_dim = int(self.model.config.hidden_size)
         self.grid_size = (int(image_size) // patch, int(image_size) // patch)  # patch tokens after CLS
         self.freeze = freeze
@@ -94,6 +104,28 @@ class DinoViTEncoder(ImageEncoder):
         x = self.preprocess(images)
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze):
             return self.model(pixel_values=x, interpolate_pos_encoding=True).last_hidden_state
+
+
+def legacy_pos_interpolation(embeddings: nn.Module, patch: int) -> Callable[[Tensor, int, int], Tensor]:
+    """transformers 4.35's ``ViTEmbeddings.interpolate_pos_encoding`` for ``embeddings`` (holding
+    ``position_embeddings`` (1, 1 + n², D)) as a picklable callable: (tokens (B, 1 + h·w, D), height,
+    width) -> (1, 1 + h·w, D). Unchanged when the patch count and the table agree on a square image;
+    else the n×n table is resized bicubically (align_corners=False) with scale factors
+    ((height/patch + 0.1)/n, (width/patch + 0.1)/n)."""
+    return functools.partial(_legacy_interpolate, embeddings, patch)
+
+
+def _legacy_interpolate(embeddings: nn.Module, patch: int, tokens: Tensor, height: int, width: int) -> Tensor:
+    table = embeddings.position_embeddings
+    n_tok, n_pos = tokens.shape[1] - 1, table.shape[1] - 1
+    if n_tok == n_pos and height == width:
+        return table
+    side, dim = int(math.sqrt(n_pos)), table.shape[-1]
+    h0, w0 = height // patch + 0.1, width // patch + 0.1
+    grid = table[:, 1:].reshape(1, side, side, dim).permute(0, 3, 1, 2)
+    grid = F.interpolate(grid, scale_factor=(h0 / math.sqrt(n_pos), w0 / math.sqrt(n_pos)), mode="bicubic",
+                         align_corners=False)
+    return torch.cat([table[:, :1], grid.permute(0, 2, 3, 1).reshape(1, -1, dim)], 1)
 
 
 def _load_vit(model_cls, pretrained: str, local_files_only: bool):
@@ -199,4 +231,4 @@ class TripoSRTriplaneTransformer(nn.Module):
         return x.view(b, 3, self.out_channels, self.resolution, self.resolution)
 
 
-__all__ = ["DINO_VITB16", "DinoViTEncoder", "GEGLU", "GEGLUBlock", "TripoSRTriplaneTransformer"]
+__all__ = ["DINO_VITB16", "DinoViTEncoder", "legacy_pos_interpolation", "GEGLU", "GEGLUBlock", "TripoSRTriplaneTransformer"]

@@ -10,6 +10,7 @@ encoder:
   freeze: false
   local_files_only: true
   gradient_checkpointing: true   # ours, memory only (same outputs)
+  pos_interpolation: legacy # 14x14 position table -> 32x32 as transformers 4.35 (TripoSR's pin) resamples it
 decoder:
   name: triposr             # triplane tokenizer + Transformer1D + TriplaneUpsampleNetwork
   plane_size: 32            # learnable tokens 3 x 32 x 32
