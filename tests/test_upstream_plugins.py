@@ -248,6 +248,7 @@ def test_triposr_official_runs_end_to_end_with_official_key_names(tmp_path):
     tiny_cfg = ROOT / "src" / "moremouse" / "configs" / "model" / "triposr_tiny.yaml"
     if not tiny_cfg.exists():
         pytest.skip("configs/model/triposr_tiny.yaml not in this tree")
+    pytest.importorskip("test_triposr", reason="tests/test_triposr.py (model=triposr's helpers) not in this tree")
     from test_triposr import TINY, _model_cfg, _random_official
 
     from moremouse.baselines.contract_check import check_method

@@ -68,7 +68,9 @@ class Fauna3DMethod(UpstreamMethod):
             cfg = compose(config_name="test_fauna")
         self.device = torch.device(device)
         self.model = build_model(cfg.model)
-        cp = torch.load(str(ck), map_location="cpu", weights_only=True)
+        from moremouse.utils.checkpoint import load_torch_file
+
+        cp = load_torch_file(ck, "3D Fauna checkpoint")  # weights_only: refuses pickled objects in one line
         self.epoch, self.total_iter = cp.get("epoch", 999), cp.get("total_iter", 999999)
         self.model.load_model_state(cp)
         self.model.to(self.device)

@@ -80,6 +80,8 @@ class InstantMeshMethod(UpstreamMethod):
         from diffusers import DiffusionPipeline, EulerAncestralDiscreteScheduler
         from omegaconf import OmegaConf
 
+        from moremouse.utils.checkpoint import load_torch_file
+
         (_, code, _), (_, rec, _), (_, unet, _), (_, z, _) = self.weight_paths(repo_dir=repo_dir, zero123plus=zero123plus)
         root = code.parents[2]
         sys.path.insert(0, str(root))  # InstantMesh's modules are imported as ``src.*`` from its root
@@ -91,10 +93,10 @@ class InstantMeshMethod(UpstreamMethod):
         pipe = DiffusionPipeline.from_pretrained(str(z.parent), custom_pipeline=str(root / "zero123plus"),
                                                  torch_dtype=torch.float16, local_files_only=True)
         pipe.scheduler = EulerAncestralDiscreteScheduler.from_config(pipe.scheduler.config, timestep_spacing="trailing")
-        pipe.unet.load_state_dict(torch.load(str(unet), map_location="cpu", weights_only=True), strict=True)
+        pipe.unet.load_state_dict(load_torch_file(unet, "InstantMesh white-background UNet"), strict=True)
         self.pipe = pipe.to(self.device)
         model = instantiate_from_config(cfg.model_config)
-        state = torch.load(str(rec), map_location="cpu", weights_only=True)["state_dict"]
+        state = load_torch_file(rec, "InstantMesh reconstruction checkpoint")["state_dict"]
         model.load_state_dict({k[14:]: v for k, v in state.items() if k.startswith("lrm_generator.")}, strict=True)
         self.model = model.to(self.device)
         self.model.init_flexicubes_geometry(self.device, fovy=FOV)
@@ -105,13 +107,14 @@ class InstantMeshMethod(UpstreamMethod):
 
     def _mesh(self, img: Tensor):
         """(S,S,3) white-background image -> vertices (N,3), faces (F,3), colours (N,3) in InstantMesh's frame."""
+        import numpy as np
         from einops import rearrange
         from PIL import Image
 
         torch.manual_seed(self.seed)
         pil = Image.fromarray((img.clamp(0, 1).numpy() * 255).round().astype("uint8"))
         grid = self.pipe(pil, num_inference_steps=self.steps).images[0]
-        views = torch.from_numpy(__import__("numpy").asarray(grid, dtype="float32") / 255.0).permute(2, 0, 1)
+        views = torch.from_numpy(np.asarray(grid, dtype=np.float32) / 255.0).permute(2, 0, 1)
         views = rearrange(views, "c (n h) (m w) -> (n m) c h w", n=3, m=2)[None].to(self.device)
         planes = self.model.forward_planes(views, self.input_cameras)
         v, f, c = self.model.extract_mesh(planes, use_texture_map=False, **self.infer_config)

@@ -12,7 +12,6 @@ of the Hugging Face model ``VAST-AI/TriplaneGaussian``. CUDA: its point-cloud up
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 import torch
