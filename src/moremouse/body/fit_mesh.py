@@ -81,7 +81,8 @@ class FitOptions:
         return opts
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray, weights: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, float]:
+def umeyama(src: np.ndarray, dst: np.ndarray,
+            weights: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray, float]:
     """Closed-form similarity (Umeyama 1991) minimising Σ w |s·R·src + t − dst|².
 
     Args:
@@ -235,6 +236,68 @@ def _lbfgs(params: List[Tensor], closure, max_iter: int, history: int) -> Tuple[
     return int(st.get("n_iter", 0)), int(st.get("func_evals", 0))
 
 
+class _Problem:
+    """The parameters being fitted (float64 leaves) and the staged objective."""
+
+    def __init__(self, fitter: _Fitter, target: Tensor, opts: FitOptions, init: Optional[PoseParams]):
+        from .pose_behaviours import joint_limits
+
+        body, J = fitter.body, fitter.body.num_joints
+        self.fitter, self.target, self.opts = fitter, target, opts
+        self.trunk = trunk_joints(body)
+        self.R0, self.t, self.log_s, self.delta, self.bones = _init_global(fitter, target, self.trunk, init)
+        self.omega = torch.zeros(3, dtype=fitter.dtype, device=fitter.dev)
+        groups = body.joint_groups() if hasattr(body, "joint_groups") else {}
+        self.lim = torch.as_tensor(joint_limits(groups, J), dtype=fitter.dtype, device=fitter.dev)  # (J,3,2)
+        V = len(target)
+        self.sub = torch.arange(0, V, max(1, math.ceil(V / opts.subsample)), device=fitter.dev)
+
+    def vertices(self, delta: Tensor, bones: Tensor, idx: Optional[Tensor] = None) -> Tensor:
+        R = axis_angle_to_matrix(self.omega) @ self.R0
+        return self.fitter.vertices(delta, bones, R, self.t, self.log_s, idx)
+
+    def violation(self, delta: Tensor) -> Tensor:
+        """(J,3) how far each δ component lies outside its joint limit (rad)."""
+        return torch.relu(delta - self.lim[..., 1]) + torch.relu(self.lim[..., 0] - delta)
+
+    def objective(self, mask: Optional[Tensor], idx: Optional[Tensor], with_bones: bool) -> Tensor:
+        """Mean squared vertex error (mm²) + priors; joints outside ``mask`` and B (unless
+        ``with_bones``) are held fixed; ``idx`` = the vertex subset (None: all)."""
+        o = self.opts
+        d = self.delta if mask is None else torch.where(mask[:, None], self.delta, self.delta.detach())
+        b = self.bones if with_bones else self.bones.detach()
+        tgt = self.target if idx is None else self.target[idx]
+        data = ((self.vertices(d, b, idx) - tgt) ** 2).sum(-1).mean()
+        bone = o.bone_weight * (b ** 2).mean() if self.fitter.nb else 0.0
+        limits = (self.violation(d) ** 2).sum(-1).mean()
+        return data + o.pose_weight * (d ** 2).sum(-1).mean() + o.limit_weight * limits + bone
+
+    def run(self) -> List[Dict]:
+        """Stages global (r, t, s), trunk (+ trunk joints), all (+ every joint, B); one report per stage."""
+        J, dev = self.fitter.body.num_joints, self.fitter.dev
+        trunk = torch.zeros(J, dtype=torch.bool, device=dev)
+        trunk[self.trunk] = True
+        with_b = self.opts.fit_bones and self.fitter.nb > 0
+        glob = [self.omega, self.t, self.log_s]
+        plan = [("global", torch.zeros_like(trunk), self.sub, False, glob),
+                ("trunk", trunk, self.sub, False, glob + [self.delta]),
+                ("all", None, None, with_b, glob + [self.delta] + ([self.bones] if with_b else []))]
+        stages = []
+        for (name, mask, idx, bones, params), n_iter in zip(plan, self.opts.iterations):
+            t0 = time.perf_counter()
+            for p in params:
+                p.requires_grad_(True)
+            its, evals = _lbfgs(params, lambda: self.objective(mask, idx, bones), n_iter, self.opts.history)
+            for p in params:
+                p.requires_grad_(False)
+            with torch.no_grad():
+                loss = float(self.objective(mask, idx, bones))
+            stages.append({"name": name, "iterations": its, "evaluations": evals, "objective": loss,
+                           "vertices": int(len(self.target) if idx is None else len(idx)),
+                           "seconds": round(time.perf_counter() - t0, 3)})
+        return stages
+
+
 def fit_body_to_mesh(body, vertices, faces=None, *, mm_per_unit: float = 1.0, init: Optional[PoseParams] = None,
                      options=None, what: str = "mesh") -> Tuple[PoseParams, Dict]:
     """Fit Ψ of ``body`` (an :class:`~moremouse.body.articulated.ArticulatedBody`) to a mesh.
@@ -247,6 +310,7 @@ def fit_body_to_mesh(body, vertices, faces=None, *, mm_per_unit: float = 1.0, in
         mm_per_unit: mm per target unit (1: mm, e.g. DANNCE world; 180: dense-view scene units).
         init: optional PoseParams (batch 1) to start from instead of the Procrustes initialisation.
         options: :class:`FitOptions` or a dict of its fields.
+        what: names the target in error messages.
     Returns:
         (PoseParams of batch 1 in the body's dtype, giving the target in mm; report dict with the
         vertex residual in mm (mean / median / rms / p95 / max), iterations, evaluations, seconds).
@@ -258,63 +322,27 @@ def fit_body_to_mesh(body, vertices, faces=None, *, mm_per_unit: float = 1.0, in
     fitter = _Fitter(body)
     target_np = target_for_body(body, vertices, faces, what) * float(mm_per_unit)
     target = torch.as_tensor(target_np, dtype=fitter.dtype, device=fitter.dev)
-    V, J = len(target), body.num_joints
-    trunk = trunk_joints(body)
-    R0, t, log_s, delta, bones = _init_global(fitter, target, trunk, init)
-    omega = torch.zeros(3, dtype=fitter.dtype, device=fitter.dev)
-    from .pose_behaviours import joint_limits
-
-    groups = body.joint_groups() if hasattr(body, "joint_groups") else {}
-    lim = torch.as_tensor(joint_limits(groups, J), dtype=fitter.dtype, device=fitter.dev)
-    sub = torch.arange(0, V, max(1, math.ceil(V / opts.subsample)), device=fitter.dev)
-
-    def objective(mask_joints: Optional[Tensor], idx: Optional[Tensor], with_bones: bool) -> Tensor:
-        d = delta if mask_joints is None else torch.where(mask_joints[:, None], delta, delta.detach())
-        b = bones if with_bones else bones.detach()
-        v = fitter.vertices(d, b, axis_angle_to_matrix(omega) @ R0, t, log_s, idx)
-        tgt = target if idx is None else target[idx]
-        data = ((v - tgt) ** 2).sum(-1).mean()
-        viol = (torch.relu(d - lim[..., 1]) + torch.relu(lim[..., 0] - d)) ** 2
-        bone = opts.bone_weight * (b ** 2).mean() if fitter.nb else 0.0
-        return data + opts.pose_weight * (d ** 2).sum(-1).mean() + opts.limit_weight * viol.sum(-1).mean() + bone
-
-    stages = []
-    procrustes = _residuals(fitter.vertices(delta, bones, R0, t, log_s).detach(), target)
-    trunk_mask = torch.zeros(J, dtype=torch.bool, device=fitter.dev)
-    trunk_mask[trunk] = True
-    none_mask = torch.zeros_like(trunk_mask)
-    plan = [("global", none_mask, sub, False, [omega, t, log_s]),
-            ("trunk", trunk_mask, sub, False, [omega, t, log_s, delta]),
-            ("all", None, None, opts.fit_bones and fitter.nb > 0,
-             [omega, t, log_s, delta] + ([bones] if opts.fit_bones and fitter.nb > 0 else []))]
-    for (name, mask, idx, with_b, params), n_iter in zip(plan, opts.iterations):
-        t0 = time.perf_counter()
-        for p in params:
-            p.requires_grad_(True)
-        its, evals = _lbfgs(params, lambda: objective(mask, idx, with_b), n_iter, opts.history)
-        with torch.no_grad():
-            loss = float(objective(mask, idx, with_b))
-        for p in params:
-            p.requires_grad_(False)
-        stages.append({"name": name, "iterations": its, "evaluations": evals, "objective": loss,
-                       "vertices": int(V if idx is None else len(idx)), "seconds": round(time.perf_counter() - t0, 3)})
+    prob = _Problem(fitter, target, opts, init)
     with torch.no_grad():
-        R_glob = axis_angle_to_matrix(omega) @ R0
-        v_fit = fitter.vertices(delta, bones, R_glob, t, log_s)
-        params = _to_pose_params(fitter, delta, bones, R_glob, t, log_s, body.rest_vertices.dtype)
+        procrustes = _residuals(prob.vertices(prob.delta, prob.bones), target)
+    stages = prob.run()
+    with torch.no_grad():
+        v_fit = prob.vertices(prob.delta, prob.bones)
+        R_glob = axis_angle_to_matrix(prob.omega) @ prob.R0
+        params = _to_pose_params(fitter, prob.delta, prob.bones, R_glob, prob.t, prob.log_s, body.rest_vertices.dtype)
         v_body = body(params.to(device=body.rest_vertices.device)).vertices[0].to(fitter.dtype)
-    viol = (torch.relu(delta - lim[..., 1]) + torch.relu(lim[..., 0] - delta)).amax(-1)
-    scales = body.bone_scales(params.bone_lengths)
+        viol = prob.violation(prob.delta).amax(-1)
+        scales = body.bone_scales(params.bone_lengths)
     report = {
-        "vertices": int(V), "mm_per_unit": float(mm_per_unit), "residual_mm": _residuals(v_body, target),
+        "vertices": int(len(target)), "mm_per_unit": float(mm_per_unit), "residual_mm": _residuals(v_body, target),
         "procrustes_residual_mm": procrustes, "stages": stages,
         "iterations": sum(s["iterations"] for s in stages), "evaluations": sum(s["evaluations"] for s in stages),
         "seconds": round(time.perf_counter() - t_start, 3),
         "float32_vs_float64_mm": float((v_body - v_fit).norm(dim=-1).max()),
         "scale": float(params.scale[0, 0]), "bone_scale_range": [float(scales.min()), float(scales.max())],
         "limit_violations": {"joints": int((viol > 1e-6).sum()), "max_rad": float(viol.max())},
-        "trunk_joints": len(trunk), "options": {k: (list(v) if isinstance(v, tuple) else v)
-                                                for k, v in asdict(opts).items()},
+        "trunk_joints": len(prob.trunk),
+        "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()},
     }
     return params, report
 
