@@ -17,3 +17,6 @@ __all__ = ["BodyModel", "BodyOutput", "PoseParams", "apply_global", "axis_angle_
 from .pose_prior import SyntheticPosePrior, time_split  # noqa: E402
 
 __all__ += ["SyntheticPosePrior", "time_split"]
+from .fit_mesh import FitOptions, fit_body_to_mesh  # noqa: E402
+
+__all__ += ["FitOptions", "fit_body_to_mesh"]
