@@ -29,7 +29,7 @@ avatar_data:
     progress: false
     renderer:
       name: mesh
-      soft_silhouette: false
+      soft_silhouette: true      # antialiased edges (as capture=paper); hard aliased edges cannot be matched by smooth splats
     preview:
       num_frames: 2
       tile_width: 96
@@ -51,7 +51,7 @@ optim:
   total_steps: null
   min_lr_ratio: 0.1
 trainer:
-  max_steps: 400
+  max_steps: 200                 # ours: ~10 min on 2 shared CPU cores (2-3 s a step)
   val_check_interval: 100
   log_every_n_steps: 10
 checkpoint:
