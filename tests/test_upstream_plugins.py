@@ -218,7 +218,8 @@ def test_input_conversion_and_output_rendering_helpers():
 
 def test_canonical_yaw_search_recovers_a_known_yaw():
     """A mesh given in a canonical z-up frame, turned by a known yaw into the scene: the silhouette
-    search finds that yaw (grid 15°) and its placement renders the scene mesh's silhouette."""
+    search finds it (grid 15°, hard silhouettes at 32 px), undoes the size, and the placement renders the
+    scene mesh's silhouettes in three other views."""
     from moremouse_upstream.canonical import search_yaw
 
     v, f, inp, targets = _scene()
@@ -238,7 +239,8 @@ def test_canonical_yaw_search_recovers_a_known_yaw():
     assert score > 0.85, score
     m1, m2 = silhouette(p, targets)[..., 0] > 0.5, _render(v, f, targets)["alpha"][..., 0] > 0.5
     iou = float((m1 & m2).sum()) / float((m1 | m2).sum())
-    assert iou > 0.75, iou  # the other views agree too: the yaw (not only the input silhouette) is right
+    assert iou > 0.9, iou  # the other views agree too (measured 0.97): the yaw, not only the input silhouette
+    assert abs(p.scale * 2.5 - 1) < 0.05, p.scale  # the canonical size normalisation is undone (measured 0.402)
 
 
 def test_triposr_official_runs_end_to_end_with_official_key_names(tmp_path):
