@@ -79,6 +79,16 @@ def test_strict_mapping_lists_unknown_and_missing_keys():
         map_triposr_state_dict(wrong, net.state_dict())
 
 
+def test_component_options_are_checked():
+    """Misspelt options of the TripoSR components are refused by the config checks (their schemas are
+    their constructors' arguments)."""
+    from moremouse.registry import unknown_options
+
+    assert unknown_options("volume_renderer", "triposr_nerf", {"radius", "bounds", "occupancy", "typo"})[0] == ["typo"]
+    assert unknown_options("triplane_decoder", "triposr", {"plane_size", "norm_groups", "typo"})[0] == ["typo"]
+    assert unknown_options("encoder", "dino_vit", {"pos_interpolation", "typo"})[0] == ["typo"]
+
+
 def test_missing_weights_one_clear_error(tmp_path):
     with pytest.raises(InputNotFoundError, match="huggingface-cli download stabilityai/TripoSR --local-dir DIR"):
         load_triposr_checkpoint(tmp_path)

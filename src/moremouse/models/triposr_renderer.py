@@ -26,6 +26,7 @@ at most S·1e-10 in each weight).
 
 from __future__ import annotations
 
+import inspect
 from typing import Dict, Optional, Sequence, Tuple
 
 import torch
@@ -77,7 +78,7 @@ class TripoSRNeRFRenderer(NeRFRenderer):
     """
 
     def __init__(self, bounds: str = "box", step: str = "normalized", axes: str = "triposr", **kwargs):
-        super().__init__(**kwargs)
+        super().__init__(**kwargs)  # the options are NeRFRenderer's (see __signature__ below)
         for name, value, allowed in (("bounds", bounds, ("box", "sphere")), ("step", step, ("normalized", "metric")),
                                      ("axes", axes, ("triposr", "none"))):
             if value not in allowed:
@@ -118,6 +119,13 @@ class TripoSRNeRFRenderer(NeRFRenderer):
             emb_bg = bg if feats.shape[-1] == 6 else torch.zeros_like(bg[:1])
             out["embedding"] = feats[..., 3:] + (1 - opacity) * emb_bg
         return out
+
+
+#: the option schema (registry / config checks read it): NeRFRenderer's options, then this renderer's
+TripoSRNeRFRenderer.__signature__ = inspect.Signature(
+    [p for name, p in inspect.signature(NeRFRenderer.__init__).parameters.items() if name != "self"]
+    + [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d)
+       for n, d in (("bounds", "box"), ("step", "normalized"), ("axes", "triposr"))])
 
 
 __all__ = ["TRIPOSR_AXES", "TripoSRNeRFRenderer", "ray_box_intersect"]
