@@ -197,3 +197,29 @@ def test_cli_writes_params_and_report(proc, tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert p.returncode == 2 and len(lines) == 1 and "not the body's topology" in lines[0], p.stderr[-2000:]
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_sequence_warm_start(proc, tmp_path):
+    """Two consecutive frames: the second starts from the first's Ψ (CLI list form, in process)."""
+    from hydra import compose, initialize_config_module
+
+    from moremouse.body import PoseParams
+    from moremouse.cli.fit_mesh import run
+
+    (_, a), (_, b) = posed(proc, frame=60), posed(proc, frame=61)
+    paths = [str(_write_obj(tmp_path / f"f{i}.obj", v, proc.faces.numpy())) for i, v in enumerate((a, b))]
+    out = tmp_path / "seq.npz"
+    with initialize_config_module("moremouse.configs", version_base="1.3"):
+        cfg = compose("fit_mesh", overrides=[f"mesh=[{','.join(paths)}]", f"out={out}", "body=procedural",
+                                             "body.resolution=2.8", "fit.iterations=[10,20,80]",
+                                             "warm_fit={iterations:[0,0,40]}"])
+    report = run(cfg)
+    frames = report["frames"]
+    assert [f["warm_start"] for f in frames] == [False, True] and frames[1]["stages"][0]["iterations"] == 0
+    assert all(f["residual_mm"]["mean"] < 0.5 for f in frames), [f["residual_mm"] for f in frames]
+    with np.load(out, allow_pickle=False) as z:
+        params = PoseParams.from_numpy_dict(z)
+    assert params.batch_size == 2
+    with torch.no_grad():
+        v = proc(params).vertices.numpy()
+    assert np.linalg.norm(v[1] - b, axis=1).mean() == pytest.approx(frames[1]["residual_mm"]["mean"], abs=1e-3)

@@ -347,6 +347,33 @@ def fit_body_to_mesh(body, vertices, faces=None, *, mm_per_unit: float = 1.0, in
     return params, report
 
 
+def fit_body_to_meshes(body, meshes, faces=None, *, mm_per_unit: float = 1.0, warm_start: bool = True,
+                       options=None, warm_options=None, names=None,
+                       faces_list=None) -> Tuple[PoseParams, List[Dict]]:
+    """Fit a sequence of meshes (e.g. consecutive frames): (PoseParams of batch T, T reports).
+
+    Args:
+        meshes: T arrays (V,3) as for :func:`fit_body_to_mesh`; faces: optional (F,3), shared, or
+            ``faces_list``: T optional (F,3) arrays, one per mesh.
+        warm_start: start frame i > 0 from frame i-1's Ψ (no Procrustes), with ``warm_options``
+            (default ``options``): consecutive frames differ little, so fewer iterations do.
+        names: T labels for error messages.
+    """
+    out, reports, prev = [], [], None
+    for i, v in enumerate(meshes):
+        init = prev if warm_start else None
+        opts = warm_options if (init is not None and warm_options is not None) else options
+        f = faces_list[i] if faces_list is not None else faces
+        prev, rep = fit_body_to_mesh(body, v, f, mm_per_unit=mm_per_unit, init=init, options=opts,
+                                     what=names[i] if names else f"mesh {i}")
+        rep["warm_start"] = init is not None
+        out.append(prev)
+        reports.append(rep)
+    if not out:
+        raise InputError("no meshes to fit")
+    return PoseParams.cat(out), reports
+
+
 def _residuals(v: Tensor, target: Tensor) -> Dict[str, float]:
     d = (v - target).norm(dim=-1).double().cpu()
     return {"mean": float(d.mean()), "median": float(d.median()), "rms": float(d.pow(2).mean().sqrt()),
@@ -368,4 +395,4 @@ def _to_pose_params(fitter: _Fitter, delta, bones, R_glob, t, log_s, dtype) -> P
                       scale=as_t([math.exp(float(log_s))]))
 
 
-__all__ = ["FitOptions", "fit_body_to_mesh", "target_for_body", "trunk_joints", "umeyama"]
+__all__ = ["FitOptions", "fit_body_to_mesh", "fit_body_to_meshes", "target_for_body", "trunk_joints", "umeyama"]

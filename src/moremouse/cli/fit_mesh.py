@@ -4,10 +4,12 @@ Examples::
 
     moremouse-fit-mesh mesh=.../mammal_fits_world_mm/mouse_frame0.obj out=/tmp/frame0_psi.npz
     moremouse-fit-mesh mesh=scene_mesh.ply out=psi.npz mm_per_unit=180 fit.iterations=[30,60,300]
+    moremouse-fit-mesh mesh=[f0.obj,f1.obj,f2.obj] out=seq.npz 'warm_fit={iterations:[0,0,400]}'
 
-Writes ``out`` (.npz: the PoseParams fields theta (1,J,3), bone_lengths (1,NB), rotation (1,3),
-translation (1,3) mm, scale (1,1); read with ``PoseParams.from_numpy_dict(np.load(out))``) and a JSON
-report (``report``, default ``out`` with ``.json``), both atomically.
+Writes ``out`` (.npz: the PoseParams fields theta (T,J,3), bone_lengths (T,NB), rotation (T,3),
+translation (T,3) mm, scale (T,1), T = number of meshes; read with
+``PoseParams.from_numpy_dict(np.load(out))``) and a JSON report (``report``, default ``out`` with
+``.json``; for a list of meshes ``{"frames": [one report per mesh]}``), both atomically.
 """
 
 from __future__ import annotations
@@ -55,29 +57,40 @@ def _outputs(cfg: DictConfig):
 def run(cfg: DictConfig) -> dict:
     """Read ``mesh``, fit Ψ of ``body`` to it, write ``out`` + the report; returns the report."""
     out, report_path = _outputs(cfg)
-    from ..body.fit_mesh import fit_body_to_mesh
+    from ..body.fit_mesh import fit_body_to_meshes
     from ..embedding.mesh import load_mesh_file
     from ..registry import build_from_cfg
     from ..utils.config import plain_dict
     from ..utils.paths import atomic_path
 
-    vertices, faces = load_mesh_file(str(cfg.mesh))
+    is_list = OmegaConf.is_list(cfg.mesh)
+    paths = [str(m) for m in cfg.mesh] if is_list else [str(cfg.mesh)]
+    meshes = [load_mesh_file(m) for m in paths]
     body = build_from_cfg("body", cfg.body)
-    params, report = fit_body_to_mesh(body, vertices, faces, mm_per_unit=float(cfg.mm_per_unit),
-                                      options=plain_dict(cfg.get("fit")), what=str(cfg.mesh))
-    report = {"mesh": str(cfg.mesh), "body": plain_dict(cfg.body), "out": str(out), **report}
+    warm = plain_dict(cfg.warm_fit) if cfg.get("warm_fit") is not None else None
+    params, reports = fit_body_to_meshes(body, [v for v, _ in meshes], mm_per_unit=float(cfg.mm_per_unit),
+                                         warm_start=bool(cfg.warm_start), options=plain_dict(cfg.get("fit")),
+                                         warm_options=warm, names=paths, faces_list=[f for _, f in meshes])
+    for path, rep in zip(paths, reports):
+        rep["mesh"] = path
+    head = {"body": plain_dict(cfg.body), "out": str(out)}
+    report = {**head, "frames": reports} if is_list else {**head, **reports[0]}
     for path in (out, report_path):
         path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **params.to_numpy_dict())
     with atomic_path(report_path) as tmp:
         Path(tmp).write_text(json.dumps(report, indent=1))
-    res = report["residual_mm"]
-    log.info("residual mean %.4f / median %.4f / max %.4f mm in %.1f s", res["mean"], res["median"], res["max"],
-             report["seconds"])
-    print(json.dumps({"out": str(out), "report": str(report_path), "vertices": report["vertices"],
-                      "residual_mm": {k: round(v, 4) for k, v in res.items()}, "iterations": report["iterations"],
-                      "seconds": report["seconds"]}))
+    res = []
+    for path, rep in zip(paths, reports):
+        r = rep["residual_mm"]
+        log.info("%s: residual mean %.4f / median %.4f / max %.4f mm in %.1f s", path, r["mean"], r["median"],
+                 r["max"], rep["seconds"])
+        res.append({k: round(v, 4) for k, v in r.items()})
+    print(json.dumps({"out": str(out), "report": str(report_path), "meshes": len(paths),
+                      "vertices": reports[0]["vertices"], "residual_mm": res if is_list else res[0],
+                      "iterations": sum(r["iterations"] for r in reports),
+                      "seconds": round(sum(r["seconds"] for r in reports), 3)}))
     return report
 
 

@@ -9,7 +9,8 @@ defaults:
   - _self_
 
 task_name: fit_mesh
-mesh: ???          # target mesh: OBJ (vertex order kept), PLY/OFF (trimesh, process=False) or a mouse_txt folder
+mesh: ???          # target mesh: OBJ (vertex order kept), PLY/OFF (trimesh, process=False) or a mouse_txt folder;
+                   # or a list [a.obj, b.obj, ...] of frames, fitted in order into a batch of T
 out: ???           # output .npz with the PoseParams fields (theta, bone_lengths, rotation, translation, scale)
 report: null       # JSON report path; null = out with the suffix .json
 mm_per_unit: 1.0   # millimetres per mesh unit: 1 for DANNCE world mm, 180 for dense-view scene units
@@ -21,3 +22,5 @@ fit:               # moremouse.body.fit_mesh.FitOptions
   fit_bones: true              # fit the bone-length parameters B (false: keep them at 0)
   subsample: 2000              # vertices used by the first two stages (every k-th vertex)
   history: 50                  # L-BFGS history size
+warm_start: true   # list of meshes: start each frame from the previous frame's fit (no Procrustes)
+warm_fit: null     # options for the warm-started frames, e.g. {iterations: [0, 0, 400]}; null = `fit`
