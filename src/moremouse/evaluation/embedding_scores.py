@@ -80,6 +80,11 @@ class LazyEmbeddingScorer:
     def __init__(self, data_root: str) -> None:
         self.data_root, self._scorer, self._failed = data_root, None, False
 
+    @property
+    def built(self) -> bool:
+        """Whether the scorer exists (some method rendered an embedding)."""
+        return self._scorer is not None
+
     def get(self) -> Optional[EmbeddingScorer]:
         if self._scorer is None and not self._failed:
             import logging

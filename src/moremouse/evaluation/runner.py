@@ -89,17 +89,20 @@ def _scene_views(ds: DenseViewDataset, sample: Mapping[str, Any], cfg: EvalConfi
     return cams, target_rgb, render_hull_masks(hull, cams, step=cfg.hull_step)
 
 
-def _embedding_scores(lazy: LazyEmbeddingScorer, sample: Mapping[str, Any], cams: Cameras, pred: Mapping[str, Tensor],
+def _embedding_scores(lazy: LazyEmbeddingScorer, sample: Mapping[str, Any], cams: Cameras,
+                      pred: Optional[Mapping[str, Tensor]],
                       cfg: EvalConfig) -> Optional[Dict[str, Tensor]]:
-    """Embedding scores of one prediction (None when the method renders no embedding)."""
-    if "embedding" not in pred or "target_embedding" not in sample:
+    """Embedding scores of one prediction (None when the method renders no embedding); ``pred``
+    None scores the ground-truth embedding image itself (the floor of the measure)."""
+    if (pred is not None and "embedding" not in pred) or "target_embedding" not in sample:
         return None
     scorer = lazy.get()
     if scorer is None:
         return None
     t = resize_targets({"target_embedding": sample["target_embedding"][None], "target_mask": sample["target_mask"][None]},
                        cams.height)
-    return scorer.score(int(sample["frame"]), cams, pred["embedding"], t["embedding"][0], t["mask"][0])
+    emb = t["embedding"][0] if pred is None else pred["embedding"]
+    return scorer.score(int(sample["frame"]), cams, emb, t["embedding"][0], t["mask"][0])
 
 
 def _real_input(sample: Mapping[str, Any]) -> ControlInput:
@@ -166,6 +169,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
     suites = {run: MetricSuite(handle, lpips_reason=lpips_status) for run in runs}
     scorer = LazyEmbeddingScorer(data_root) if cfg.embedding_scores else None
     emb_suites = {name: EmbeddingSuite() for name in methods} if scorer is not None else {}
+    floor = EmbeddingSuite()
     seconds = {name: 0.0 for name in methods}
     preview_rows, views = [], []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
@@ -185,6 +189,8 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
                 row += list(pred["rgb"]) if i < cfg.preview_scenes else []
                 if scorer is not None:
                     emb_suites[name].update(_embedding_scores(scorer, sample, cams, pred, cfg), len(cams))
+        if scorer is not None and scorer.built:  # the measure's floor: the ground-truth embedding image itself
+            floor.update(_embedding_scores(scorer, sample, cams, None, cfg), len(cams))
         if i < cfg.preview_scenes:
             preview_rows.append(row + list(target_rgb))
     results: Dict[str, Dict[str, Any]] = {}
@@ -193,6 +199,7 @@ def evaluate_methods(methods: Mapping[str, Any], data_root: str, cfg: EvalConfig
         s["per_view"] = {"views": views, **{k: list(v) for k, v in suite.values.items()}}
         if control is None and name in emb_suites and any(v == v for v in emb_suites[name].values["corr_mm"]):
             s.update(emb_suites[name].summary())
+            s["corr_mm_floor"] = floor.summary()["corr_mm"]
             s["per_view"].update(emb_suites[name].values)
         if control is None:
             s["seconds_per_frame"] = seconds[name] / max(n, 1)
@@ -243,6 +250,9 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     note = dict(notes or {})
     note.setdefault("lpips_status", main.get("lpips_status"))
     note.setdefault("views", main.get("count"))
+    floors = [r["corr_mm_floor"] for r in results.values() if r.get("corr_mm_floor") is not None]
+    if floors:
+        note.setdefault("corr_mm floor (the ground-truth embedding image scored as a prediction)", f"{floors[0]:.2f} mm")
     blind = flagged_methods(results)
     for name, controls in blind.items():
         log.warning("INPUT-BLIND: %s does not beat its %s-input control(s) (see summary.md)", name, ", ".join(controls))
