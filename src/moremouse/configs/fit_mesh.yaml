@@ -16,7 +16,8 @@ report: null       # JSON report path; null = out with the suffix .json
 mm_per_unit: 1.0   # millimetres per mesh unit: 1 for DANNCE world mm, 180 for dense-view scene units
 fit:               # moremouse.body.fit_mesh.FitOptions
   iterations: [30, 60, 1000]   # L-BFGS iterations: global (r, t, s), trunk joints, everything
-  pose_weight: 1.0e-2          # weight of the mean squared canonical joint delta (rad²) vs mean squared vertex error (mm²)
+  pose_weight: 1.0e-2          # weight of the mean squared canonical joint delta (rad²) against the
+                               # mean squared vertex error (mm²)
   limit_weight: 1.0            # weight of the mean squared violation of the pose prior's joint limits (rad²)
   bone_weight: 1.0e-2          # weight of the mean squared bone-length parameter (0 = rest lengths)
   fit_bones: true              # fit the bone-length parameters B (false: keep them at 0)
