@@ -181,6 +181,10 @@ def test_misuse_gives_one_clear_error():
     from moremouse.errors import ConfigError
     with pytest.raises(ConfigError, match="background"):
         _net(renderer={"splatter": {"name": "gaussians", "background": [1.0, 1.0, 1.0]}})
+    with pytest.raises(ConfigError, match="point_decoder: unknown option num_point;"):
+        _net(renderer={"point_decoder": {"num_point": 8}})
+    with pytest.raises(ConfigError, match="unknown option"):
+        _net(renderer={"splatter": {"name": "gaussians", "tilesize": 8}})
 
 
 def _compose(overrides):

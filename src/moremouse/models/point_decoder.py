@@ -25,7 +25,7 @@ frame, N = num_points · Π upsample.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Optional, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -85,7 +85,7 @@ class PointDecoder(nn.Module):
     def __init__(self, context_dim: int, triplane_channels: int, radius: float = 0.87, num_points: int = 2048,
                  width: int = 512, num_layers: int = 10, num_heads: int = 8, head_dim: int = 64,
                  upsample: Sequence[int] = (2, 4), up_width: int = 128, up_step: float = 0.06,
-                 extent: float = None, init_radius: float = 0.4, seed: int = 0, mlp_ratio: float = 4.0):
+                 extent: Optional[float] = None, init_radius: float = 0.4, seed: int = 0, mlp_ratio: float = 4.0):
         super().__init__()
         if num_points < 1 or num_layers < 0:
             raise ConfigError(f"point decoder needs num_points >= 1 and num_layers >= 0, got {num_points}, {num_layers}")

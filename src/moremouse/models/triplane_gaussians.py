@@ -28,7 +28,8 @@ outside it, whose footprint the splatter's frustum-clamped Jacobian then compute
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+import inspect
+from typing import Dict, Optional, Sequence, Tuple, Union
 
 import torch
 from torch import Tensor, nn
@@ -66,8 +67,14 @@ class TriplaneGaussianRenderer(nn.Module):
                  background: Union[str, Sequence[float]] = "white", crop_pixels: bool = True, normals: bool = False):
         super().__init__()
         self.radius = float(radius)
-        self.points = PointDecoder(int(context_dim), int(triplane_channels), self.radius,
-                                   **plain_dict(point_decoder or {}))
+        opts = plain_dict(point_decoder or {})
+        known = [p for p in inspect.signature(PointDecoder).parameters
+                 if p not in ("context_dim", "triplane_channels", "radius")]
+        unknown = sorted(set(opts) - set(known))
+        if unknown:
+            raise ConfigError(f"model.renderer.point_decoder: unknown option{'s' if len(unknown) > 1 else ''} "
+                              f"{', '.join(unknown)}; options: {', '.join(known)}")
+        self.points = PointDecoder(int(context_dim), int(triplane_channels), self.radius, **opts)
         self.splatter = build_from_cfg("splatter", plain_dict(splatter or {"name": "gaussians"}))
         if getattr(self.splatter, "background", None) is not None:
             raise ConfigError("triplane_gaussians composites the background itself: set model.renderer.background, "
