@@ -33,9 +33,11 @@ def _iou(a, b):
 
 @pytest.fixture(scope="module")
 def method():
+    """Defaults but a 60-step final stage (30 by default): IoU 0.94 instead of 0.91 on this scene,
+    a margin over the 0.9 bar against float differences between machines."""
     from moremouse.baselines.silhouette_fit import SilhouetteFitBaseline
 
-    return SilhouetteFitBaseline(**SCENE)
+    return SilhouetteFitBaseline(**SCENE, steps=[40, 20, 60])
 
 
 @pytest.fixture(scope="module")

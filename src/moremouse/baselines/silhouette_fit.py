@@ -26,7 +26,8 @@ from ..errors import ConfigError, InputError
 from ..registry import build_from_cfg, register
 from ..render.mesh import MeshRenderer
 from .base import ReconstructionMethod
-from .silhouette_fit_core import FitOptions, chamfer, JointAngles, PosedTemplate, initial_rotations, mask_points, place
+from .silhouette_fit_core import (FitOptions, JointAngles, PosedTemplate, chamfer, initial_rotations, mask_points,
+                                  place)
 
 
 @dataclass
@@ -194,7 +195,8 @@ class SilhouetteFitBaseline(ReconstructionMethod):
                  steps: Sequence[int] = (40, 20, 30), resolutions: Sequence[int] = (0, 32, 64),
                  keep: Any = (3, 1), lr: float = 0.03, soft_sigma: float = 0.5, chamfer_weight: float = 0.0,
                  chamfer_points: int = 256, scale_weight: float = 0.01, depth_weight: float = 0.1,
-                 rotation_weight: float = 0.1, rotation_scale: float = 0.2, pose_weight: float = 0.01, anchor: Optional[Sequence[float]] = (0.0, 0.0, 0.0)) -> None:
+                 rotation_weight: float = 0.1, rotation_scale: float = 0.2, pose_weight: float = 0.01,
+                 anchor: Optional[Sequence[float]] = (0.0, 0.0, 0.0)) -> None:
         opts = FitOptions(num_yaws=num_yaws, pitches=list(pitches), steps=list(steps), resolutions=list(resolutions),
                           keep=keep, lr=lr, soft_sigma=soft_sigma, chamfer_weight=chamfer_weight,
                           chamfer_points=chamfer_points, scale_weight=scale_weight, depth_weight=depth_weight,
@@ -273,8 +275,8 @@ class SilhouetteFitBaseline(ReconstructionMethod):
         sil = self.fitter.renderer(verts, self.full.body.faces, cam)["mask"][0, ..., 0] > 0.5
         fg = mask > 0.5
         iou = float((sil & fg).sum()) / max(float((sil | fg).sum()), 1.0)
-        self.last_fit = FitResult(best["rotation"], best["translation"], best["scale"], self.angles.angles(best["u"][None])[0],
-                                  theta[0], best["loss"], iou, best["init"])
+        self.last_fit = FitResult(best["rotation"], best["translation"], best["scale"],
+                                  self.angles.angles(best["u"][None])[0], theta[0], best["loss"], iou, best["init"])
         out = self._render(verts, cams)
         return {**out, "mesh": {"vertices": verts, "faces": self.full.body.faces.clone()},
                 "fit_iou": torch.tensor(iou)}

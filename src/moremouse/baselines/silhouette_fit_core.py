@@ -201,7 +201,8 @@ class FitOptions:
         if any(0 < r < 4 or r < 0 for r in self.resolutions) or self.num_yaws < 1 or not self.pitches:
             raise ConfigError("silhouette_fit: resolutions must be 0 (chamfer only) or >= 4, num_yaws >= 1, "
                               "pitches non-empty")
-        if self.lr <= 0 or self.soft_sigma <= 0 or self.chamfer_points < 1 or not 0 < self.rotation_scale <= math.pi:
+        if (self.lr <= 0 or self.soft_sigma <= 0 or self.chamfer_points < 1
+                or not 0 < self.rotation_scale <= math.pi):
             raise ConfigError("silhouette_fit: lr, soft_sigma and chamfer_points must be > 0, rotation_scale in (0, π]")
         if min(self.chamfer_weight, self.scale_weight, self.depth_weight, self.rotation_weight, self.pose_weight) < 0:
             raise ConfigError("silhouette_fit: loss weights must be >= 0")
@@ -236,5 +237,5 @@ def mask_points(fg: Tensor, max_points: int) -> Tensor:
     return idx.flip(1) + 0.5
 
 
-__all__ = ["AXES", "FitOptions", "chamfer", "JointAngles", "PosedTemplate", "aa_to_quat", "initial_rotations", "mask_points",
-           "place", "quat_mul", "quat_to_aa"]
+__all__ = ["AXES", "FitOptions", "chamfer", "JointAngles", "PosedTemplate", "aa_to_quat", "initial_rotations",
+           "mask_points", "place", "quat_mul", "quat_to_aa"]
