@@ -156,7 +156,8 @@ class AvatarDataModule(L.LightningDataModule):
         self.cameras = None
 
     def prepare_data(self) -> None:
-        self.root = ensure_capture(self.cfg, self.body, self.pose_prior, self.data_dir)
+        if self.root is None:  # once (the CLI prepares it before Lightning's fit calls this again)
+            self.root = ensure_capture(self.cfg, self.body, self.pose_prior, self.data_dir)
 
     def setup(self, stage: Optional[str] = None) -> None:
         if self.root is None:

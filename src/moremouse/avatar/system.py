@@ -31,19 +31,23 @@ log = logging.getLogger(__name__)
 
 @register("system", "agam")
 class AGAMSystem(L.LightningModule):
-    """Args:
+    """AGAM Gaussian-avatar training on a multi-view capture (L1 + SSIM + LPIPS + TV, the paper's objective).
+
+    Args:
         avatar: ``configs/avatar/*.yaml`` node (options of :class:`AGAMAvatar` + ``loss`` weights).
         body: body registry config of the capture.
         optim: ``{lr, weight_decay, betas, warmup_steps, total_steps, min_lr_ratio}``.
         views_per_step: training cameras rendered per step.
         visuals: ``{out_dir}`` for validation pictures (None: none).
+        avatar_data: the data settings, recorded with the checkpoint (a resume with other ones is refused).
     """
 
     def __init__(self, avatar: Any, body: Any, optim: Any, views_per_step: int = 2,
-                 visuals: Optional[Any] = None) -> None:
+                 visuals: Optional[Any] = None, avatar_data: Optional[Any] = None) -> None:
         super().__init__()
         self.save_hyperparameters({"avatar": plain_dict(avatar), "body": plain_dict(body), "optim": plain_dict(optim),
-                                   "views_per_step": int(views_per_step), "visuals": plain_dict(visuals)})
+                                   "views_per_step": int(views_per_step), "visuals": plain_dict(visuals),
+                                   "avatar_data": plain_dict(avatar_data)})
         self.avatar = build_avatar(avatar, body)
         self.criterion = AvatarLoss(**(plain_dict(avatar).get("loss") or {}))
         self.optim_cfg = plain_dict(optim)

@@ -29,7 +29,7 @@ def build_system(cfg: Any, run_dir: Path):
 
     ad = plain_dict(cfg.avatar_data)
     return AGAMSystem(avatar=cfg.avatar, body=cfg.body, optim=cfg.optim, views_per_step=int(ad.get("views_per_step", 2)),
-                      visuals={"out_dir": str(Path(run_dir) / "val_images")})
+                      visuals={"out_dir": str(Path(run_dir) / "val_images")}, avatar_data=ad)
 
 
 def final_evaluation(system, dm: AvatarDataModule, out_dir: Path, notes: Dict[str, Any]) -> Dict[str, Any]:
