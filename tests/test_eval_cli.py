@@ -17,7 +17,8 @@ SMOKE_DATA = ["data.generation.num_frames=12", "data.generation.resolution=32", 
 def test_eval_template_only(tmp_path, shared_cache):
     env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache))  # same data config as experiment=smoke
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", *SMOKE_DATA, f"out={tmp_path / 'ev'}",
-                        f"hydra.run.dir={tmp_path / 'h'}"], capture_output=True, text=True, env=env, timeout=900)
+                        "real.max_items=2", "real.resolution=32", f"hydra.run.dir={tmp_path / 'h'}"],
+                       capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = list(csv.DictReader(open(tmp_path / "ev" / "results.csv")))
     assert [row["method"] for row in rows] == ["template", "mean_target"]
@@ -27,6 +28,19 @@ def test_eval_template_only(tmp_path, shared_cache):
     views = {row["method"] for row in csv.DictReader(open(tmp_path / "ev" / "per_view.csv"))}
     assert views == {"template", "mean_target"}
     assert (tmp_path / "ev" / "results.png").is_file() and (tmp_path / "ev" / "results.md").is_file()
+    tables = (tmp_path / "ev" / "tables.md").read_text()
+    assert "## synthetic: measured here" in tables and "cited from the paper" in tables
+    assert "Upstream methods" in tables  # registered upstream plug-ins with their status, or how to install them
+    from moremouse.utils.paths import assets_dir
+
+    if assets_dir() is None:  # no real assets: the real set is skipped with one warning
+        assert "real-data evaluation skipped" in r.stderr and not (tmp_path / "ev" / "real").exists()
+        return
+    real = list(csv.DictReader(open(tmp_path / "ev" / "real" / "results.csv")))
+    assert [row["method"] for row in real] == ["template", "mean_target"]
+    assert all(0 < float(row["iou"]) <= 1 for row in real)
+    assert "## real: measured here" in tables and "Table A1" in tables
+    assert (tmp_path / "ev" / "real" / "qualitative.png").is_file()
 
 
 def test_eval_needs_methods(tmp_path):

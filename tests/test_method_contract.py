@@ -87,8 +87,30 @@ def _example_plugin():
     return EllipsoidBaseline()
 
 
-#: one line per method: every built-in method and the example plug-in
+def _model_net(name: str, **overrides):
+    """MoReMouseMethod over a random-init ``configs/model/<name>.yaml`` network (the tiny baselines)."""
+    from omegaconf import OmegaConf
+
+    import moremouse.configs
+    from moremouse.baselines import MoReMouseMethod
+    from moremouse.models import MoReMouseNet
+
+    torch.manual_seed(0)
+    cfg = OmegaConf.load(Path(moremouse.configs.__file__).parent / "model" / f"{name}.yaml")
+    return MoReMouseMethod(net=MoReMouseNet.from_config(cfg, **overrides).eval())
+
+
+def _silhouette_fit():
+    from moremouse.registry import build
+
+    return build("baseline", "silhouette_fit", body={"name": "procedural"}, steps=[4, 2, 2], num_yaws=2, keep=[1, 1])
+
+
+#: one line per method: every built-in method, the in-framework baselines and the example plug-in
 BUILTIN_METHOD_CASES: List[MethodCase] = [
+    MethodCase("silhouette_fit", _silhouette_fit),
+    MethodCase("triposr_tiny", lambda: _model_net("triposr_tiny")),
+    MethodCase("triplane_gs_tiny", lambda: _model_net("triplane_gs_tiny")),
     MethodCase("template", _template),
     MethodCase("mean_target", _mean_target),
     MethodCase("moremouse", _moremouse, missing_weights=_moremouse_without_checkpoint),

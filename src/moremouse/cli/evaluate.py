@@ -77,11 +77,23 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     real = run_real_set(cfg, methods, eval_cfg, out / "real", main)
     if real is not None:
         sets["real"] = real
-    from ..evaluation.tables import write_paper_tables
+    from ..evaluation.tables import method_status, status_markdown, write_paper_tables
 
-    paths.update(write_paper_tables(out, sets))
+    status = {k: v for k, v in method_status().items() if k not in {spec_name(m) for m in methods.values()}}
+    print(status_markdown(status))
+    paths.update(write_paper_tables(out, sets, status=status))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return results
+
+
+def spec_name(method: Any) -> str:
+    """The registry key a built method came from (its class's registered name), or ''."""
+    from ..registry import REGISTRY
+
+    for key in REGISTRY.keys("baseline"):
+        if REGISTRY.find("baseline", key) is type(method):
+            return key
+    return ""
 
 
 def run_real_set(cfg: DictConfig, methods: Dict[str, Any], eval_cfg: Any, out: Path, main: str) -> Optional[Dict]:

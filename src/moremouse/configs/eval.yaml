@@ -17,6 +17,8 @@ methods:            # label -> {name: <baseline registry key>, ...constructor ar
   mean_target:      # per camera, the mean ground truth of training frames: the best constant prediction
     name: mean_target
     num_frames: 64  # training frames averaged (evenly spread); null = all
+  silhouette_fit:   # the body's rest shape fitted to the input mask in the input camera (global pose, scale,
+    name: silhouette_fit # spine / neck / tail bends; docs/silhouette_fit.md): reads the mask only
 real:               # the real-data protocol (paper Table A1) on a calibrated multi-view capture
   enabled: true     # false: synthetic held-out set only. With capture null and no real assets it is skipped (one warning)
   capture: null     # capture folder (docs/capture_format.md); null = markerless_mouse_1 frame 0 from the real assets,
