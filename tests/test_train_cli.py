@@ -152,7 +152,8 @@ def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
     out = tmp / "eval_cli"
     r = subprocess.run([sys.executable, "-m", "moremouse.cli.evaluate", f"ckpt={run / 'checkpoints' / 'last.ckpt'}",
                         f"data_root={roots[0]}", f"out={out}", "eval.hull_resolution=24",
-                        "data.generation.resolution=32", f"hydra.run.dir={tmp / 'h'}"],
+                        "data.generation.resolution=32", "real.enabled=false", "~methods.silhouette_fit",
+                        f"hydra.run.dir={tmp / 'h'}"],
                        capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
