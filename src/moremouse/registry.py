@@ -69,6 +69,7 @@ DEFERRED_BUILTINS = {
     ("dataset", "dense_view_datamodule"): "moremouse.data.datamodule",
     ("system", "moremouse"): "moremouse.systems",
     ("system", "agam"): "moremouse.avatar.system",
+    ("scene_source", "agam"): "moremouse.avatar.source",
 }
 
 ENTRY_POINT_GROUP = "moremouse.plugins"

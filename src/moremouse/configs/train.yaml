@@ -6,6 +6,7 @@ defaults:
   - body: procedural
   - pose_prior: default
   - data: tiny
+  - scene_source: null       # scene_source=agam: render the dense-view data from a trained avatar
   - model: tiny
   - loss: paper
   - optim: tiny

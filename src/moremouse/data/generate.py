@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 
-from ..errors import RunDirError
+from ..errors import ConfigError, InputNotFoundError, RunDirError
 from ..utils.config import plain_dict
 from ..utils.output_folders import claim_settings, differing_keys, read_record, refuse_other_settings
 from .plan import SPLITS, SceneSpec, config_hash, plan_scenes, scene_cameras, select_range, shard_table
@@ -22,9 +22,43 @@ from .shards import FORMAT, read_shard_index, remove_stale_temps, shard_complete
 SETTINGS_NAME = "settings.json"
 
 
+def file_sha256(path: Any, what: str = "data.generation.source.ckpt") -> str:
+    """Hex sha256 of a file (one-line :class:`InputNotFoundError` naming ``what`` when it is missing)."""
+    import hashlib
+
+    p = Path(str(path)).expanduser()
+    if not p.is_file():
+        raise InputNotFoundError(f"{what}: file not found: {p}")
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def resolve_generation(generation: Any) -> Dict[str, Any]:
+    """The ``generation`` config with its source's checkpoint identity: a source with a ``ckpt`` option
+    (the ``agam`` avatar) gets ``ckpt_sha256``, the file's sha256, so the dataset hash, ``settings.json``
+    and the manifest change with the checkpoint's content (another avatar never reuses a dataset)."""
+    gen = plain_dict(generation)
+    src = dict(gen.get("source") or {})
+    if "ckpt" not in src:
+        return gen
+    if not src["ckpt"]:
+        raise ConfigError("data.generation.source.ckpt must name a checkpoint file")
+    digest = file_sha256(src["ckpt"])
+    if src.get("ckpt_sha256") not in (None, digest):
+        raise ConfigError(f"data.generation.source.ckpt_sha256 {src['ckpt_sha256']} is not the sha256 of "
+                          f"{src['ckpt']} ({digest})")
+    gen["source"] = {**src, "ckpt_sha256": digest}
+    return gen
+
+
 def dataset_root(data_dir: str, generation: Dict[str, Any], body: Dict[str, Any], pose_prior: Dict[str, Any]) -> Path:
-    """``<data_dir>/dense_view-<hash>``: the hash covers everything that changes the pixels."""
-    return Path(data_dir).expanduser() / f"dense_view-{config_hash(generation, body, pose_prior)}"
+    """``<data_dir>/dense_view-<hash>``: the hash covers everything that changes the pixels (a source
+    checkpoint by its sha256, :func:`resolve_generation`)."""
+    gen = resolve_generation(generation)
+    return Path(data_dir).expanduser() / f"dense_view-{config_hash(gen, body, pose_prior)}"
 
 
 class DenseViewGenerator:
@@ -40,7 +74,7 @@ class DenseViewGenerator:
 
     def __init__(self, generation: Any, body: Any, pose_prior: Any, root: Path, source=None,
                  device: Optional[str] = None) -> None:
-        self.gen, self.body_cfg, self.prior_cfg = plain_dict(generation), plain_dict(body), plain_dict(pose_prior)
+        self.gen, self.body_cfg, self.prior_cfg = resolve_generation(generation), plain_dict(body), plain_dict(pose_prior)
         self.root = Path(root)
         self._source = source
         self.device = device
@@ -172,7 +206,7 @@ def ensure_dataset(data: Any, body: Any, pose_prior: Any, data_dir: Optional[str
 
     Returns (root, run stats or None when the manifest already existed)."""
     data = plain_dict(data)
-    gen = data["generation"]
+    gen = resolve_generation(data["generation"])
     root = Path(data["root"]) if data.get("root") else dataset_root(data_dir or ".", gen, plain_dict(body),
                                                                     plain_dict(pose_prior))
     if (root / "manifest.json").is_file():
