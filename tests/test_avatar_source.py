@@ -116,6 +116,12 @@ def test_resume_rewrites_only_the_missing_shard_and_key_has_sha(ckpt, tmp_path):
     stats = DenseViewGenerator(gen, body, prior, root).run(progress=False)
     assert stats["written_shards"] == 1 and stats["skipped_shards"] == 1 and stats["complete"]
     assert tar.read_bytes() == first  # deterministic: the same bytes again
+    # the Lightning-predict engine writes the same shards
+    from moremouse.data.distributed import run_lightning
+
+    other_root = tmp_path / "lightning"
+    run_lightning(DenseViewGenerator(gen, body, prior, other_root), None, devices=1, accelerator="cpu", progress=False)
+    assert (other_root / "train" / "shard-000000.tar").read_bytes() == first
     # another avatar -> another dataset folder; the same one -> the same folder
     other = _save_avatar(tmp_path / "b.ckpt", seed=1)
     assert dataset_root(str(tmp_path), _generation(other), body, prior) != root
