@@ -148,3 +148,6 @@ def test_sigkill_after_step_3_then_resume_equals_5(tmp_path, shared_cache, refer
     assert _load(step3)["global_step"] == 3
     _train(tmp_path, shared_cache, f"ckpt_path={step3}", "trainer.max_steps=5", "data.loader.batch_size=1")
     assert_same_state(_load(ckpts / "last.ckpt"), reference[1])
+    # the resumed run keeps one last.ckpt up to date (Lightning's version counter made it write
+    # last-v1.ckpt beside a stale last.ckpt while the resumed run was going)
+    assert not list(ckpts.glob("last-v*.ckpt")), sorted(p.name for p in ckpts.iterdir())

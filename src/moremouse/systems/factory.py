@@ -68,6 +68,7 @@ def build_trainer(cfg: DictConfig, output_dir: str, extra_callbacks=()) -> L.Tra
     callbacks = [
         ModelCheckpoint(dirpath=str(ckpt_dir), filename="step{step:07d}", auto_insert_metric_name=False,
                         every_n_train_steps=int(ckpt_cfg.get("every_n_steps", 500)), save_last=True,
+                        enable_version_counter=False,  # a resumed run keeps writing last.ckpt (not last-v1.ckpt)
                         save_top_k=int(ckpt_cfg.get("keep", -1))),
         SaveLastOnTrainEnd(ckpt_dir),
         # stops on a NaN / inf loss or weights before that step's checkpoint is written (callbacks.py)
