@@ -61,7 +61,9 @@ class AGAMAvatar(nn.Module):
         offset_scale_mm, init_opacity, init_scale, init_thickness, init_color: activations / initial
             values (ours): Gaussians start as surfels init_scale texels wide, init_thickness of that
             along the rest face normal.
-        init_texture: start the colours from the body's texture at each Gaussian's UV.
+        init_texture: start the colours from a texture sampled at each Gaussian's UV: true = the body's
+            texture, a name of :data:`~moremouse.body.texture.MAMMAL_UV_TEXTURES` (``real``) or an image
+            path (read by :func:`~moremouse.body.texture.load_uv_texture`), false/null = init_color grey.
         background: RGB behind the avatar; splatter: splatter registry config.
     """
 
@@ -69,7 +71,7 @@ class AGAMAvatar(nn.Module):
                  base_channels: int = 16, depth: int = 3, style_dim: int = 32, max_channels: int = 256,
                  pose_code: bool = False, embedding: bool = True, texel_bias: bool = True, bias_gain: float = 1.0,
                  offset_scale_mm: float = 1.0, init_opacity: float = 0.9, init_scale: float = 1.0,
-                 init_thickness: float = 0.2, init_color: float = 0.5, init_texture: bool = False,
+                 init_thickness: float = 0.2, init_color: float = 0.5, init_texture: Any = False,
                  background: Sequence[float] = (0.86, 0.86, 0.87), splatter: Optional[Any] = None) -> None:
         super().__init__()
         self.body_cfg = plain_dict(body)
@@ -120,16 +122,26 @@ class AGAMAvatar(nn.Module):
                         torch.tensor([0.0, 0.0, 1.0]))
         return quats_z_to(n)
 
-    def _initial_colors(self, init_texture: bool, init_color: float) -> Tensor:
-        """(N,3) colour logits: the body texture at each Gaussian's UV, or a constant grey."""
+    def _initial_colors(self, init_texture: Any, init_color: float) -> Tensor:
+        """(N,3) colour logits: a texture (the body's, or ``init_texture`` by name / path) at each
+        Gaussian's UV, or a constant grey."""
         n = self.layout.num_gaussians
-        if not init_texture:
+        if init_texture in (None, False, "", "null", "none"):
             return torch.full((n, 3), _logit(init_color))
         from ..render.mesh.interp import sample_texture
 
-        uv = torch.einsum("nk,nkc->nc", self.layout.bary, self.body.uvs[self.body.uv_faces[self.layout.face_id]])
-        rgb = sample_texture(self.body.texture.float(), uv).clamp(1e-3, 1 - 1e-3)
+        if init_texture is True:
+            tex = self.body.texture.float()
+        else:
+            from ..body.texture import load_uv_texture
+
+            tex = torch.from_numpy(load_uv_texture(str(init_texture))).float()
+        rgb = sample_texture(tex, self.gaussian_uvs()).clamp(1e-3, 1 - 1e-3)
         return torch.logit(rgb)
+
+    def gaussian_uvs(self) -> Tensor:
+        """(N,2) texture coordinates (v up) of every Gaussian (its face's UVs at its barycentrics)."""
+        return torch.einsum("nk,nkc->nc", self.layout.bary, self.body.uvs[self.body.uv_faces[self.layout.face_id]])
 
     @property
     def num_gaussians(self) -> int:

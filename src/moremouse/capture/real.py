@@ -72,13 +72,20 @@ def render_fit_masks(vertices: torch.Tensor, faces: torch.Tensor, cams: Cameras,
 
 
 def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = None, renderer=None,
-                       mask_threshold: float = 0.5) -> Path:
+                       mask_threshold: float = 0.5, size: Optional[tuple] = None,
+                       pose: Optional[Dict[str, np.ndarray]] = None) -> Path:
     """Write markerless_mouse_1 frame 0 as a one-frame capture in ``out`` (resumable: a complete
-    folder is left as it is). Returns the capture folder."""
+    folder is left as it is). Returns the capture folder.
+
+    size: optional (width, height) to store the tiles at (area-resampled; cameras rescaled, masks
+    rendered at that size); pose: optional Ψ arrays (``PoseParams.to_numpy_dict()``, e.g. from
+    :func:`moremouse.capture.real_pose.frame0_pose`) stored in ``params/000000.npz`` beside the vertices."""
     base = frame0_dir(assets_root)
     if Path(base).resolve().parents[2] in [Path(out).resolve(), *Path(out).resolve().parents]:
         raise RunDirError(f"refusing to write the capture {out} inside the asset folder {base.parents[2]}")
     cams = frame0_cameras(assets_root)
+    if size is not None:
+        cams = cams.resized(int(size[0]), int(size[1]))
     mesh = load_frame0_fit(assets_root)
     meta = {
         "num_frames": 1, "fps": 100.0, "source": "real:markerless_mouse_1 (DANNCE), frame 0, undistorted 640x569 tiles",
@@ -89,16 +96,33 @@ def import_frame0_real(out: os.PathLike, assets_root: Optional[os.PathLike] = No
         "image_note": "each tile has a white 'View k - Original' label at the top left",
     }
     mesh_arrays = {k: mesh[k] for k in ("faces", "uvs", "uv_faces") if k in mesh}
-    writer = CaptureWriter(out, cams, meta, settings={"importer": "markerless_mouse_1_frame0", "version": 1},
-                           masks=True, params=True, mesh=mesh_arrays)
+    settings = {"importer": "markerless_mouse_1_frame0", "version": 1}
+    if size is not None or pose is not None:  # the original folders keep their settings (resumable)
+        settings.update(size=[cams.width, cams.height], pose=pose is not None)
+    if size is not None:
+        meta["camera_note"] = (f"DANNCE calibration scaled to {cams.width}x{cams.height}, distortion dropped (tiles are "
+                               "undistorted and area-resampled from 640x569)")
+    if pose is not None:
+        meta["params_source"] = ("Ψ fitted to the MAMMAL 6-view fit (moremouse.body.fit_mesh, body mammal) + its "
+                                 "vertices (DANNCE world, mm)")
+    writer = CaptureWriter(out, cams, meta, settings=settings, masks=True, params=True, mesh=mesh_arrays)
     if writer.is_complete(0):
         return writer.layout.root
     images = load_frame0_tiles(assets_root, len(cams))
+    if size is not None:
+        images = _resize_tiles(images, cams.width, cams.height)
     masks = render_fit_masks(torch.from_numpy(mesh["vertices"]), torch.from_numpy(mesh["faces"]), cams, renderer,
                              mask_threshold)
-    writer.write_frame(0, images, masks, {"vertices": mesh["vertices"]})
+    writer.write_frame(0, images, masks, {"vertices": mesh["vertices"], **(pose or {})})
     writer.write_summary()
     return writer.layout.root
+
+
+def _resize_tiles(images: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(N,H,W,3) uint8 -> (N,height,width,3) uint8, area-resampled."""
+    x = torch.from_numpy(images).permute(0, 3, 1, 2).float()
+    x = torch.nn.functional.interpolate(x, size=(height, width), mode="area")
+    return x.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
 
 
 def main(argv=None) -> None:
