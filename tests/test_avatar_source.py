@@ -16,7 +16,7 @@ from moremouse.errors import ConfigError, InputNotFoundError
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 BODY = {"name": "procedural", "target_vertices": 500}
-AVATAR = {"uv_resolution": 16, "depth": 1, "base_channels": 4, "style_dim": 8, "embedding": False}
+AVATAR = {"uv_resolution": 32, "depth": 1, "base_channels": 4, "style_dim": 8, "embedding": False, "init_scale": 0.3}
 #: the smoke experiment's dataset (tests/test_sweeps.py)
 SMOKE_DATA = ["data.generation.num_frames=12", "data.generation.resolution=32", "data.generation.scenes_per_shard=2",
               "data.generation.train.max_frames=2", "data.generation.train.sets_per_frame=1",
@@ -57,10 +57,16 @@ def _source(ckpt, body=BODY, **opts):
     return build_source(gen, body, {"name": "synthetic", "seed": 0}, "cpu"), gen
 
 
-def test_render_shapes_ranges_and_determinism(ckpt):
+@pytest.fixture(scope="module")
+def built(ckpt):
+    """(source, generation config) built once through build_source (center: centroid)."""
+    return _source(ckpt)
+
+
+def test_render_shapes_ranges_and_determinism(built):
     from moremouse.data.plan import plan_scenes, scene_cameras
 
-    src, gen = _source(ckpt)
+    src, gen = built
     spec = plan_scenes(gen)["train"][0]
     cams = scene_cameras(gen, spec)
     out = src.render_scene(spec.frame, cams)
@@ -70,7 +76,7 @@ def test_render_shapes_ranges_and_determinism(ckpt):
     for k in ("rgb", "mask", "embedding"):
         assert float(out[k].min()) >= 0 and float(out[k].max()) <= 1, k
     hit = out["mask"][..., 0] > 0.5
-    assert 0.02 < float(hit.float().mean()) < 0.6  # the mouse is in view, not filling it
+    assert 0.02 < float(hit.float().mean()) < 0.3  # the mouse is in view, not filling it
     d = out["depth"][..., 0]
     assert float(d[~hit].abs().max()) == 0 and 1.2 < float(d[hit].min()) and float(d[hit].max()) < 3.2
     assert torch.allclose(out["normal"][hit].norm(dim=-1), torch.ones(int(hit.sum())), atol=1e-3)
@@ -80,12 +86,13 @@ def test_render_shapes_ranges_and_determinism(ckpt):
     assert all(torch.equal(out[k], again[k]) for k in out)
 
 
-def test_centred_like_the_mesh_source(ckpt):
+def test_centred_like_the_mesh_source(built):
     """Ψ_g dropped and centred exactly as MeshBodySource: the Gaussians lie on its scene mesh."""
     from moremouse.data.sources import MeshBodySource
 
+    src = built[0]
     for center in ("centroid", "origin"):
-        src, _ = _source(ckpt, center=center)
+        src.center = center
         mesh = MeshBodySource(src.body, src.poses, None, center=center, embedding_colors=torch.zeros(
             src.body.num_vertices, 3))
         v = mesh.scene_vertices(5)
@@ -95,6 +102,26 @@ def test_centred_like_the_mesh_source(ckpt):
         assert float(torch.cdist(g, v).min(1).values.max()) < 10 / 180
         assert float((g.min(0).values - v.min(0).values).abs().max()) < 6 / 180
         assert float((g.max(0).values - v.max(0).values).abs().max()) < 6 / 180
+    src.center = "centroid"
+
+
+def test_images_agree_with_the_mesh_source(built):
+    """Same frame, same cameras: the untrained avatar (surfels on the mesh) overlaps the mesh source's
+    silhouette, and where both cover a pixel its normal, embedding colour and depth agree."""
+    from moremouse.cameras import sphere_rig
+    from moremouse.data.sources import MeshBodySource
+    from moremouse.registry import build
+
+    src = built[0]
+    mesh = MeshBodySource(src.body, src.poses, build("renderer", "mesh"), center="centroid")
+    cams = sphere_rig(6, resolution=48)
+    a, m = src.render_scene(5, cams), mesh.render_scene(5, cams)
+    ha, hm = a["mask"][..., 0] > 0.5, m["mask"][..., 0] > 0.5
+    both = ha & hm
+    assert float(both.sum() / (ha | hm).sum()) > 0.4  # IoU (0.59 measured; the untrained splats are wider)
+    assert float((a["normal"][both] * m["normal"][both]).sum(-1).mean()) > 0.6  # outward normals (0.89)
+    assert float((a["embedding"][both] - m["embedding"][both]).abs().mean()) < 0.15  # same colour mapping (0.08)
+    assert float((a["depth"][both] - m["depth"][both]).abs().mean()) < 0.06  # scene units (0.02)
 
 
 def test_resume_rewrites_only_the_missing_shard_and_key_has_sha(ckpt, tmp_path):
@@ -133,11 +160,21 @@ def test_changed_checkpoint_refused(ckpt, tmp_path):
         _source(ckpt, ckpt_sha256="0" * 64)
 
 
-def test_body_mismatch_and_missing_checkpoint_refused(ckpt, tmp_path):
+def test_body_mismatch_and_missing_checkpoint_refused(ckpt, built, tmp_path):
     with pytest.raises(ConfigError) as ei:
         _source(ckpt, body={"name": "procedural", "target_vertices": 400})
     msg = str(ei.value)
     assert "\n" not in msg and "vertices" in msg and "procedural" in msg
+    import copy
+
+    from moremouse.avatar.source import check_same_body
+
+    body = built[0].body
+    check_same_body(body, BODY, copy.deepcopy(body), "a.ckpt")  # the same body passes
+    moved = copy.deepcopy(body)
+    moved.rest_vertices = moved.rest_vertices * 1.01  # same counts, another rest shape
+    with pytest.raises(ConfigError, match="another rest mesh"):
+        check_same_body(body, BODY, moved, "a.ckpt")
     with pytest.raises(InputNotFoundError) as ei:
         _source(tmp_path / "nope.ckpt")
     assert "nope.ckpt" in str(ei.value) and "\n" not in str(ei.value)

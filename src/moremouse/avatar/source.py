@@ -39,15 +39,22 @@ def _body_key(cfg_or_body) -> str:
 
 
 def check_same_body(avatar_body: BodyModel, avatar_body_cfg: dict, body: BodyModel, ckpt: str) -> None:
-    """Refuse (one line) a dataset body other than the avatar's (class, vertex, joint and face counts)."""
+    """Refuse (one line) a dataset body other than the avatar's (class, vertex, joint and face counts, rest mesh
+    within 0.01 mm)."""
     same = (type(avatar_body) is type(body) and avatar_body.num_vertices == body.num_vertices
             and avatar_body.num_joints == body.num_joints
             and tuple(avatar_body.faces.shape) == tuple(body.faces.shape))
-    if not same:
-        raise ConfigError(
-            f"the avatar {ckpt} was trained on body {_body_key(avatar_body_cfg)!r} ({avatar_body.num_vertices} "
-            f"vertices, {avatar_body.num_joints} joints) but the dataset's body is {_body_key(body)} "
-            f"({body.num_vertices} vertices, {body.num_joints} joints): render with the avatar's body config")
+    if same:
+        gap = float((avatar_body.rest_vertices.cpu() - body.rest_vertices.cpu()).abs().max())
+        if gap > 0.01:
+            raise ConfigError(f"the avatar {ckpt} was trained on body {_body_key(avatar_body_cfg)!r} with another rest "
+                              f"mesh than the dataset's (same {body.num_vertices} vertices, up to {gap:.2f} mm apart): "
+                              "render with the avatar's body config")
+        return
+    raise ConfigError(
+        f"the avatar {ckpt} was trained on body {_body_key(avatar_body_cfg)!r} ({avatar_body.num_vertices} "
+        f"vertices, {avatar_body.num_joints} joints) but the dataset's body is {_body_key(body)} "
+        f"({body.num_vertices} vertices, {body.num_joints} joints): render with the avatar's body config")
 
 
 @register("scene_source", "agam")
