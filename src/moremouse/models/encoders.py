@@ -59,8 +59,40 @@ class ImageEncoder(nn.Module):
         return (x - self.mean) / self.std
 
 
+class HFImageEncoder(ImageEncoder):
+    """An :class:`ImageEncoder` around a Hugging Face vision model ``self.model`` whose output is
+    the last hidden state (CLS + patch tokens), with optional freezing.
+
+    Subclasses build ``self.model`` and then call :meth:`set_freeze`; ``model_kwargs`` are extra
+    keyword arguments of every ``self.model`` call.
+    """
+
+    model: nn.Module
+    freeze: bool = False
+    model_kwargs: Dict[str, Any] = {}
+
+    def set_freeze(self, freeze: bool) -> None:
+        """Keep the weights of ``self.model`` fixed (no grad, always eval mode) when ``freeze``."""
+        self.freeze = freeze
+        if freeze:
+            self.model.requires_grad_(False)
+            self.model.eval()
+
+    def train(self, mode: bool = True) -> "HFImageEncoder":
+        super().train(mode)
+        if self.freeze:
+            self.model.eval()
+        return self
+
+    def forward(self, images: Tensor) -> Tensor:
+        """images (B,H,W,3)/(B,3,H,W) in [0,1] -> last hidden state (B, 1 + h·w, hidden_size)."""
+        x = self.preprocess(images)
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze):
+            return self.model(pixel_values=x, **self.model_kwargs).last_hidden_state
+
+
 @register("encoder", "dinov2")
-class Dinov2Encoder(ImageEncoder):
+class Dinov2Encoder(HFImageEncoder):
     """DINOv2 ViT (transformers ``Dinov2Model``); tokens = CLS + patch tokens of the last layer.
 
     Args:
@@ -84,22 +116,7 @@ class Dinov2Encoder(ImageEncoder):
         self.out_dim = int(self.model.config.hidden_size)
         side = int(self.image_size) // int(self.model.config.patch_size)
         self.grid_size = (side, side)  # the patch tokens follow the CLS token, row-major
-        self.freeze = freeze
-        if freeze:
-            self.model.requires_grad_(False)
-            self.model.eval()
-
-    def train(self, mode: bool = True) -> "Dinov2Encoder":
-        super().train(mode)
-        if self.freeze:
-            self.model.eval()
-        return self
-
-    def forward(self, images: Tensor) -> Tensor:
-        """images -> (B, 1 + (S/14)², hidden_size)."""
-        x = self.preprocess(images)
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze):
-            return self.model(pixel_values=x).last_hidden_state
+        self.set_freeze(freeze)  # forward: images -> (B, 1 + (S/14)², hidden_size)
 
 
 def _load_dinov2(model_cls, pretrained: str, local_files_only: bool):

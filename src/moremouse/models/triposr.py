@@ -34,7 +34,7 @@ from torch.utils.checkpoint import checkpoint
 from ..errors import ConfigError
 from ..registry import register
 from .attention import TransformerBlock
-from .encoders import ImageEncoder
+from .encoders import HFImageEncoder
 
 #: ``facebook/dino-vitb16``'s config.json (the architecture TripoSR's image tokenizer builds);
 #: used for random-init builds (``pretrained: null``).
@@ -44,7 +44,7 @@ DINO_VITB16 = dict(hidden_size=768, num_hidden_layers=12, num_attention_heads=12
 
 
 @register("encoder", "dino_vit")
-class DinoViTEncoder(ImageEncoder):
+class DinoViTEncoder(HFImageEncoder):
     """DINO ViT (transformers ``ViTModel``, no pooler); tokens = CLS + patch tokens of the last layer.
 
     Args:
@@ -64,6 +64,9 @@ class DinoViTEncoder(ImageEncoder):
 
     forward(images (B,H,W,3) or (B,3,H,W) in [0,1]) -> (B, 1 + (S/patch)², hidden_size).
     """
+
+    #: the position embeddings are interpolated to the input size
+    model_kwargs = {"interpolate_pos_encoding": True}
 
     def __init__(self, pretrained: Optional[str] = None, image_size: int = 512, freeze: bool = False,
                  local_files_only: bool = True, config: Optional[Dict[str, Any]] = None,
@@ -88,22 +91,7 @@ class DinoViTEncoder(ImageEncoder):
             self.model.embeddings.interpolate_pos_encoding = legacy_pos_interpolation(self.model.embeddings, patch)
         self.out_dim = int(self.model.config.hidden_size)
         self.grid_size = (int(image_size) // patch, int(image_size) // patch)  # patch tokens after CLS
-        self.freeze = freeze
-        if freeze:
-            self.model.requires_grad_(False)
-            self.model.eval()
-
-    def train(self, mode: bool = True) -> "DinoViTEncoder":
-        super().train(mode)
-        if self.freeze:
-            self.model.eval()
-        return self
-
-    def forward(self, images: Tensor) -> Tensor:
-        """images -> (B, 1 + (S/16)², hidden_size)."""
-        x = self.preprocess(images)
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze):
-            return self.model(pixel_values=x, interpolate_pos_encoding=True).last_hidden_state
+        self.set_freeze(freeze)
 
 
 def legacy_pos_interpolation(embeddings: nn.Module, patch: int) -> Callable[[Tensor, int, int], Tensor]:
