@@ -29,12 +29,12 @@ from typing import Any, Callable, Dict, Optional
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-from torch.utils.checkpoint import checkpoint
 
 from ..errors import ConfigError
 from ..registry import register
 from .attention import TransformerBlock
 from .encoders import HFImageEncoder
+from .triplane_decoder import TriplaneTokenDecoder
 
 #: ``facebook/dino-vitb16``'s config.json (the architecture TripoSR's image tokenizer builds);
 #: used for random-init builds (``pretrained: null``).
@@ -159,7 +159,7 @@ class GEGLUBlock(TransformerBlock):
 
 
 @register("triplane_decoder", "triposr")
-class TripoSRTriplaneTransformer(nn.Module):
+class TripoSRTriplaneTransformer(TriplaneTokenDecoder):
     """TripoSR's triplane tokenizer + ``Transformer1D`` backbone + ``TriplaneUpsampleNetwork``.
 
     Args (TripoSR's config.yaml values in brackets):
@@ -180,43 +180,22 @@ class TripoSRTriplaneTransformer(nn.Module):
         if upsample < 1 or channels % norm_groups:
             raise ConfigError(f"triposr decoder: need upsample >= 1 and channels ({channels}) divisible by "
                               f"norm_groups ({norm_groups}); got upsample {upsample}")
-        self.plane_size, self.channels, self.out_channels, self.upsample = plane_size, channels, out_channels, upsample
-        self.gradient_checkpointing = gradient_checkpointing
         inner = num_heads * head_dim
         # token n = (plane, row, column) row-major, as TripoSR's "(Np Hp Wp)" flattening
-        self.tokens = nn.Parameter(torch.randn(1, 3 * plane_size * plane_size, channels) / channels ** 0.5)
+        self._init_tokens(plane_size, channels, out_channels, upsample, gradient_checkpointing)
         self.norm_in = nn.GroupNorm(norm_groups, channels, eps=1e-6)
         self.proj_in = nn.Linear(channels, inner)
         self.blocks = nn.ModuleList(GEGLUBlock(inner, num_heads, head_dim, cross_attention_dim, mlp_ratio)
                                     for _ in range(num_layers))
         self.proj_out = nn.Linear(inner, channels)
-        self.upsampler = nn.ConvTranspose2d(channels, out_channels, kernel_size=upsample, stride=upsample)
-
-    @property
-    def resolution(self) -> int:
-        return self.plane_size * self.upsample
+        self.upsampler = self._make_upsampler()
 
     def forward(self, context: Tensor, query_bias: Optional[Tensor] = None) -> Tensor:
-        b = context.shape[0]
-        x = self.tokens.expand(b, -1, -1)
-        if query_bias is not None:
-            if query_bias.shape[1:] != self.tokens.shape[1:]:
-                raise ValueError(f"query_bias must be (B, {self.tokens.shape[1]}, {self.channels}), "
-                                 f"got {tuple(query_bias.shape)}")
-            x = x + query_bias
-        residual = x
+        x = self.query_tokens(context.shape[0], query_bias)
         # GroupNorm over (channel group × every token), as on TripoSR's (B, C, L) layout
         h = self.proj_in(self.norm_in(x.transpose(1, 2)).transpose(1, 2))
-        for blk in self.blocks:
-            if self.gradient_checkpointing and self.training and torch.is_grad_enabled():
-                h = checkpoint(blk, h, context, use_reentrant=False)
-            else:
-                h = blk(h, context)
-        x = self.proj_out(h) + residual
-        p, c = self.plane_size, self.channels
-        x = x.view(b, 3, p, p, c).permute(0, 1, 4, 2, 3).reshape(b * 3, c, p, p)
-        x = self.upsampler(x)
-        return x.view(b, 3, self.out_channels, self.resolution, self.resolution)
+        h = self.run_blocks(self.blocks, h, context)
+        return self.upsample_planes(self.proj_out(h) + x)  # residual around the whole stack
 
 
 __all__ = ["DINO_VITB16", "DinoViTEncoder", "legacy_pos_interpolation", "GEGLU", "GEGLUBlock", "TripoSRTriplaneTransformer"]
