@@ -104,7 +104,7 @@ def test_holdout_camera_is_never_trained_on(real_pose_capture):
     assert dm.split.holdout_cameras == [3] and dm.split.train_cameras == [0, 1, 2, 4, 5]
     avatar_cfg = {**{k: v for k, v in dict(cfg.avatar).items()}, "uv_resolution": 32, "base_channels": 4, "depth": 2,
                   "style_dim": 8, "max_channels": 8, "embedding": False}
-    system = AGAMSystem(avatar_cfg, cfg.body, cfg.optim, views_per_step=2)
+    system = AGAMSystem(avatar_cfg, cfg.body, cfg.optim, views_per_step=6)  # asks for more than the 5 left
     system.cameras, system.split = dm.cameras, dm.split
     batch = next(iter(dm.train_dataloader()))
     seen = []
@@ -117,13 +117,14 @@ def test_holdout_camera_is_never_trained_on(real_pose_capture):
 
     system.avatar.splat = recording_splat  # (the real splat of ~26k Gaussians is what the driver runs)
     torch.manual_seed(0)
-    for step in range(20):
+    for step in range(2):
         loss = system.training_step(batch, step)
         assert torch.isfinite(loss)
     loss.backward()
     assert system.avatar.bias.grad.abs().sum() > 0
-    assert len(seen) == 40
-    assert sorted(set(seen)) == sorted(dm.cameras.names[i] for i in (0, 1, 2, 4, 5))  # Camera4 never drawn
+    assert len(seen) == 10
+    # Camera4 never drawn, the other four every step
+    assert sorted(set(seen)) == sorted(dm.cameras.names[i] for i in (0, 1, 2, 4, 5))
 
 
 def test_textured_mesh_reference_renders(real_pose_capture):
