@@ -43,7 +43,7 @@ from ..registry import register
 from ..render.mesh.renderer import MeshRenderer
 from ..render.mesh.shading import face_normals
 from ..render.mesh.soft import edge_neighbors
-from .nerf_renderer import CameraBatch, _per_batch, background_color
+from .nerf_renderer import CameraBatch, _per_batch, background_color, background_tensor
 
 SDF_SOURCES = ("density", "sdf")
 #: finest tet grid :meth:`DMTetRenderer.extract_mesh` builds (6·128³ = 12.6M tets, ~0.2 GB cached)
@@ -241,8 +241,7 @@ class DMTetRenderer(nn.Module):
         b = triplanes.shape[0]
         cams = _per_batch(cameras, b)
         mv, mf, s, gverts, band, grid = self.meshes(field, triplanes)
-        bg = torch.tensor(background_color(self.background if background is None else background),
-                          dtype=torch.float32, device=triplanes.device)
+        bg = background_tensor(background, self.background, torch.float32, triplanes.device)
         geo = [self._rasterize(mv[i], mf[i], cams[i].to(triplanes.device, torch.float32)) for i in range(b)]
         out = self._shade(field, triplanes, geo, bg)
         if pixels is not None:

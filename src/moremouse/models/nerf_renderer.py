@@ -66,6 +66,38 @@ def background_color(bg: Union[str, Sequence[float], Tensor]) -> Tuple[float, fl
     return tuple(vals)  # type: ignore[return-value]
 
 
+def background_tensor(background: Union[str, Sequence[float], Tensor, None], default: Tuple[float, float, float],
+                      dtype: torch.dtype, device: torch.device) -> Tensor:
+    """A render call's background (None: the renderer's ``default`` RGB triple) -> (3,) tensor."""
+    return torch.tensor(background_color(default if background is None else background), dtype=dtype, device=device)
+
+
+def composite_background(out: Dict[str, Tensor], bg: Tensor) -> Dict[str, Tensor]:
+    """Composite premultiplied ``out["features"]`` (..., k) over the background ``bg`` (3,) with
+    ``out["opacity"]`` (..., 1), in place: ``features`` is replaced by ``rgb`` (..., 3) and, for
+    k > 3, ``embedding`` (..., k-3) (a 3-channel embedding over ``bg``, any other over zero)."""
+    opacity = out["opacity"]
+    feats = out.pop("features")
+    out["rgb"] = feats[..., :3] + (1 - opacity) * bg
+    if feats.shape[-1] > 3:
+        emb_bg = bg if feats.shape[-1] == 6 else torch.zeros_like(bg[:1])
+        out["embedding"] = feats[..., 3:] + (1 - opacity) * emb_bg
+    return out
+
+
+def batch_cameras_pixels(cameras: CameraBatch, b: int,
+                         pixels: Optional[Tensor]) -> Tuple[List[Cameras], int, Optional[Tensor]]:
+    """A renderer's ``cameras`` (one ``Cameras`` of V views or B of them) and ``pixels`` (None,
+    (V,R,2) or (B,V,R,2)) for B scenes -> (B ``Cameras``, V, pixels None or (B,V,R,2))."""
+    cams = _per_batch(cameras, b)
+    v = len(cams[0])
+    if pixels is not None and pixels.dim() == 3:
+        pixels = pixels.unsqueeze(0).expand(b, -1, -1, -1)
+    if pixels is not None and (pixels.dim() != 4 or pixels.shape[:2] != (b, v) or pixels.shape[-1] != 2):
+        raise ValueError(f"pixels must be (V,R,2) or (B,V,R,2) with B={b}, V={v}; got {tuple(pixels.shape)}")
+    return cams, v, pixels
+
+
 @register("volume_renderer", "nerf")
 class NeRFRenderer(nn.Module):
     """Args (paper in brackets):
@@ -132,24 +164,23 @@ class NeRFRenderer(nn.Module):
         early (gradients, if any, reach only the evaluated samples and not normals); None: dense."""
         normals = self.normals if normals is None else normals
         stratified = self.training if stratified is None else stratified
-        bg = torch.tensor(background_color(self.background if background is None else background),
-                          dtype=origins.dtype, device=origins.device)
+        bg = background_tensor(background, self.background, origins.dtype, origins.device)
         t_near, t_far, hit = ray_sphere_intersect(origins, dirs, self.radius)
         t, delta = sample_along_rays(t_near, t_far, self.num_samples, stratified)  # (B, n, S)
+        out = self._integrate_rays(field, triplanes, origins, dirs, t, delta, hit, occupancy, normals)
+        return composite_background(out, bg)
+
+    def _integrate_rays(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
+                        delta: Tensor, hit: Tensor, occupancy: Optional[Tensor], normals: bool) -> Dict[str, Tensor]:
+        """Sparse with ``occupancy`` (B, G, G, G), else dense (checkpointed when so configured and
+        training without normals). origins, dirs (B, n, 3); t, delta (B, n, S); hit (B, n) ->
+        premultiplied ``features``, ``opacity``, ... (B, n, k)."""
         args = (triplanes, origins, dirs, t, delta, hit)
         if occupancy is not None:
-            out = self._integrate_sparse(field, *args, occupancy, normals)
-        elif self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
-            out = checkpoint(self._integrate, field, *args, False, use_reentrant=False)
-        else:
-            out = self._integrate(field, *args, normals)
-        opacity = out["opacity"]
-        feats = out.pop("features")
-        out["rgb"] = feats[..., :3] + (1 - opacity) * bg
-        if feats.shape[-1] > 3:
-            emb_bg = bg if feats.shape[-1] == 6 else torch.zeros_like(bg[:1])
-            out["embedding"] = feats[..., 3:] + (1 - opacity) * emb_bg
-        return out
+            return self._integrate_sparse(field, *args, occupancy, normals)
+        if self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
+            return checkpoint(self._integrate, field, *args, False, use_reentrant=False)
+        return self._integrate(field, *args, normals)
 
     def _integrate(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
                    delta: Tensor, hit: Tensor, normals: bool) -> Dict[str, Tensor]:
@@ -241,12 +272,7 @@ class NeRFRenderer(nn.Module):
             dict of (B, V, H, W, k) images, or (B, V, R, k) for a pixel batch (see module doc).
         """
         b = triplanes.shape[0]
-        cams = _per_batch(cameras, b)
-        v = len(cams[0])
-        if pixels is not None and pixels.dim() == 3:
-            pixels = pixels.unsqueeze(0).expand(b, -1, -1, -1)
-        if pixels is not None and (pixels.dim() != 4 or pixels.shape[:2] != (b, v) or pixels.shape[-1] != 2):
-            raise ValueError(f"pixels must be (V,R,2) or (B,V,R,2) with B={b}, V={v}; got {tuple(pixels.shape)}")
+        cams, v, pixels = batch_cameras_pixels(cameras, b, pixels)
         # rays stay at least float32 when the triplanes are half precision (autocast)
         dtype = torch.promote_types(triplanes.dtype, torch.float32)
         rays = [c.to(triplanes.device, dtype).pixel_rays(None if pixels is None else pixels[i].to(dtype))

@@ -40,7 +40,7 @@ from ..registry import build_from_cfg, register
 from ..render.gaussians.projection import quat_to_rotmat
 from ..utils.config import plain_dict
 from .gaussian_head import GAUSSIAN_HEADS
-from .nerf_renderer import CameraBatch, _per_batch, background_color
+from .nerf_renderer import CameraBatch, background_color, background_tensor, batch_cameras_pixels, composite_background
 from .point_decoder import PointDecoder
 from .reconstructor import TOKENS_ATTR
 
@@ -111,27 +111,15 @@ class TriplaneGaussianRenderer(nn.Module):
         triplanes (B,3,C,H,W) from ``MoReMouseNet.encode``; cameras: one ``Cameras`` of V views or B
         of them; pixels: None, (V,R,2) or (B,V,R,2)."""
         b = triplanes.shape[0]
-        cams = _per_batch(cameras, b)
-        v = len(cams[0])
-        if pixels is not None and pixels.dim() == 3:
-            pixels = pixels.unsqueeze(0).expand(b, -1, -1, -1)
-        if pixels is not None and (pixels.dim() != 4 or pixels.shape[:2] != (b, v) or pixels.shape[-1] != 2):
-            raise ValueError(f"pixels must be (V,R,2) or (B,V,R,2) with B={b}, V={v}; got {tuple(pixels.shape)}")
+        cams, _, pixels = batch_cameras_pixels(cameras, b, pixels)
         normals = self.normals if normals is None else normals
-        bg = torch.tensor(background_color(self.background if background is None else background),
-                          dtype=torch.float32, device=triplanes.device)
+        bg = background_tensor(background, self.background, torch.float32, triplanes.device)
         g = self.gaussians(field, triplanes)  # under autocast the networks may run in half precision
         with torch.autocast(triplanes.device.type, enabled=False):  # the splatting runs in float32
             outs = [self._render_scene({k: x[i] for k, x in g.items()}, cams[i].to(triplanes.device, torch.float32),
                                        None if pixels is None else pixels[i].float(), normals) for i in range(b)]
         out = {k: torch.stack([o[k] for o in outs]) for k in outs[0]}
-        feats = out.pop("features")
-        opacity = out["opacity"]
-        out["rgb"] = feats[..., :3] + (1 - opacity) * bg
-        if feats.shape[-1] > 3:
-            emb_bg = bg if feats.shape[-1] == 6 else torch.zeros_like(bg[:1])
-            out["embedding"] = feats[..., 3:] + (1 - opacity) * emb_bg
-        return out
+        return composite_background(out, bg)
 
     # -- one scene ----------------------------------------------------------------------------
     def _render_scene(self, g: Dict[str, Tensor], cams: Cameras, pixels: Optional[Tensor],

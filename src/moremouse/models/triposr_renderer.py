@@ -31,11 +31,10 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor, nn
-from torch.utils.checkpoint import checkpoint
 
 from ..errors import ConfigError
 from ..registry import register
-from .nerf_renderer import NeRFRenderer, background_color
+from .nerf_renderer import NeRFRenderer, background_tensor, composite_background
 from .rays import ray_sphere_intersect, sample_along_rays
 
 #: M with p_TripoSR = M · p_input_view: camera right (+x) -> +y, camera down (+y) -> -z, camera
@@ -94,8 +93,7 @@ class TripoSRNeRFRenderer(NeRFRenderer):
         frame -> dict of (B, N, k)), with TripoSR's bounds, step and axes."""
         normals = self.normals if normals is None else normals
         stratified = self.training if stratified is None else stratified
-        bg = torch.tensor(background_color(self.background if background is None else background),
-                          dtype=origins.dtype, device=origins.device)
+        bg = background_tensor(background, self.background, origins.dtype, origins.device)
         m = self.axes_matrix.to(origins)
         origins, dirs = origins @ m.T, dirs @ m.T  # p -> M p
         intersect = ray_box_intersect if self.bounds == "box" else ray_sphere_intersect
@@ -103,22 +101,10 @@ class TripoSRNeRFRenderer(NeRFRenderer):
         t, delta = sample_along_rays(t_near, t_far, self.num_samples, stratified)  # (B, n, S)
         if self.step == "normalized":
             delta = torch.full_like(delta, 1.0 / self.num_samples)
-        args = (triplanes, origins, dirs, t, delta, hit)
-        if occupancy is not None:
-            out = self._integrate_sparse(field, *args, occupancy, normals)
-        elif self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
-            out = checkpoint(self._integrate, field, *args, False, use_reentrant=False)
-        else:
-            out = self._integrate(field, *args, normals)
+        out = self._integrate_rays(field, triplanes, origins, dirs, t, delta, hit, occupancy, normals)
         if "normal" in out:  # ∂σ/∂p = Mᵀ ∂σ/∂(Mp): back to the model frame
             out["normal"] = out["normal"] @ m
-        opacity = out["opacity"]
-        feats = out.pop("features")
-        out["rgb"] = feats[..., :3] + (1 - opacity) * bg
-        if feats.shape[-1] > 3:
-            emb_bg = bg if feats.shape[-1] == 6 else torch.zeros_like(bg[:1])
-            out["embedding"] = feats[..., 3:] + (1 - opacity) * emb_bg
-        return out
+        return composite_background(out, bg)
 
 
 #: the option schema (registry / config checks read it): NeRFRenderer's options, then this renderer's
