@@ -12,6 +12,8 @@ renders it with the project's renderers (:func:`render_mesh`, :func:`render_gaus
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import torch
@@ -21,7 +23,8 @@ from moremouse.baselines import ReconstructionMethod
 from moremouse.cameras import Cameras
 
 from .alignment import Placement
-from .availability import Package, Weights, missing_items, raise_if_missing, short_status
+from .availability import (Package, Weights, first_existing, hf_snapshot, missing_items, raise_if_missing,
+                           short_status, upstream_dir)
 
 #: Scene background of the dense-view data (white), used for every render.
 WHITE = (1.0, 1.0, 1.0)
@@ -87,6 +90,37 @@ class UpstreamMethod(ReconstructionMethod):
         return input_camera
 
 
+def find_file(given: Optional[str], default: Path, hub: Optional[str] = None,
+              inside: Optional[str] = None) -> Tuple[Optional[Path], str]:
+    """Where a weight file is: the file an option names (``given``; with ``inside``, a folder that
+    holds the file ``inside``), else ``default`` (the file, or with ``inside`` the folder), else, with
+    ``hub``, the Hugging Face cache's snapshot of repository ``hub`` (file ``inside`` or
+    ``default.name``) -> (the existing file or None, where it was looked for)."""
+    name = inside or default.name
+    if given:
+        candidates = [f"{given}/{inside}" if inside else given]
+    else:
+        candidates = [default / inside if inside else default] + ([hf_snapshot(hub, name)] if hub else [])
+    where = given or (f"{default} (or the Hugging Face cache)" if hub else str(default))
+    return first_existing(candidates), where
+
+
+def repository(repo_dir: Optional[str], name: str, marker: str, download: str) -> Tuple[Path, tuple]:
+    """An upstream clone (``repo_dir``, else ``upstream_dir(name)``) recognised by the file ``marker``
+    (a path relative to the clone) -> (its root, the ``weight_paths`` entry of option ``repo_dir``)."""
+    root = Path(repo_dir).expanduser() if repo_dir else upstream_dir(name)
+    code = Weights("repo_dir", f"{name} ({marker})", download, kind="repository")
+    return root, (code, first_existing([root / marker]), str(root))
+
+
+def import_repository(marker_path: Path, marker: str) -> Path:
+    """Make the clone holding ``marker_path`` (the found ``marker`` file, see :func:`repository`)
+    importable: its root goes first on ``sys.path``; returns the root."""
+    root = marker_path.parents[len(Path(marker).parts) - 1]
+    sys.path.insert(0, str(root))
+    return root
+
+
 def render_mesh(vertices: Tensor, faces: Tensor, colors: Tensor, cameras: Cameras,
                 placement: Placement) -> Dict[str, Tensor]:
     """An upstream mesh (vertices (N,3) in its frame, faces (F,3), vertex colours (N,3) in [0,1])
@@ -128,4 +162,5 @@ def composite(rgb: Tensor, mask: Tensor, background: Sequence[float]) -> Tensor:
     return rgb * mask + (1 - mask) * bg
 
 
-__all__ = ["UpstreamMethod", "render_mesh", "render_gaussians", "sh_dc_to_rgb", "composite", "WHITE"]
+__all__ = ["UpstreamMethod", "find_file", "repository", "import_repository", "render_mesh", "render_gaussians",
+           "sh_dc_to_rgb", "composite", "WHITE"]

@@ -15,7 +15,6 @@ read off the code and never run. CUDA: nvdiffrast and the visualisation asserts 
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 import torch
@@ -24,10 +23,11 @@ from torch import Tensor
 from moremouse.cameras import Cameras
 
 from ..alignment import place, view_from_w2c
-from ..availability import Package, Weights, first_existing, upstream_dir
-from ..base import UpstreamMethod, render_mesh
+from ..availability import Package, Weights
+from ..base import UpstreamMethod, find_file, import_repository, render_mesh, repository
 
 FOV, SIZE = 25.0, 256
+MARKER = "model/models/Fauna.py"  # the file that identifies a 3DAnimals clone
 REPO = "git clone https://github.com/3DAnimals/3DAnimals; follow its INSTALL.md (pytorch3d, nvdiffrast, hydra); " \
        "set repo_dir=THE_CLONE"
 
@@ -45,23 +45,18 @@ class Fauna3DMethod(UpstreamMethod):
 
     @classmethod
     def weight_paths(cls, repo_dir: Optional[str] = None, checkpoint: Optional[str] = None, **_: Any) -> List[tuple]:
-        root = Path(repo_dir).expanduser() if repo_dir else upstream_dir("3DAnimals")
-        code = Weights("repo_dir", "3DAnimals (model/models/Fauna.py)", REPO, kind="repository")
+        root, code = repository(repo_dir, "3DAnimals", MARKER, REPO)
         ck = Weights("checkpoint", "pretrained_fauna.pth",
                      "cd REPO/results/fauna && sh download_pretrained_fauna.sh")
         default = root / "results" / "fauna" / "pretrained_fauna" / "pretrained_fauna.pth"
-        return [(code, first_existing([root / "model" / "models" / "Fauna.py"]), str(root)),
-                (ck, first_existing([checkpoint or default]), checkpoint or str(default))]
+        return [code, (ck, *find_file(checkpoint, default))]
 
     def __init__(self, repo_dir: Optional[str] = None, checkpoint: Optional[str] = None, device: str = "cuda") -> None:
         self.check_available(repo_dir=repo_dir, checkpoint=checkpoint)
-        import sys
-
         from hydra import compose, initialize_config_dir
 
         (_, code, _), (_, ck, _) = self.weight_paths(repo_dir=repo_dir, checkpoint=checkpoint)
-        root = code.parents[2]
-        sys.path.insert(0, str(root))
+        root = import_repository(code, MARKER)
         from model import build_model  # upstream
 
         with initialize_config_dir(config_dir=str(root / "config"), version_base=None):

@@ -18,7 +18,6 @@ the renderer use nvdiffrast. Never run here (no package, weights, GPU).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 import torch
@@ -27,11 +26,12 @@ from torch import Tensor
 from moremouse.cameras import Cameras
 
 from ..alignment import look_at_view, place
-from ..availability import Package, Weights, first_existing, hf_snapshot, upstream_dir
-from ..base import UpstreamMethod, render_mesh
+from ..availability import Package, Weights, first_existing
+from ..base import UpstreamMethod, find_file, import_repository, render_mesh, repository
 from ..canonical import input_elevation
 
 RADIUS, FOV, SIZE = 4.0, 30.0, 320
+MARKER = "src/models/lrm_mesh.py"  # the file that identifies an InstantMesh clone
 REPO = "git clone https://github.com/TencentARC/InstantMesh; pip install -r requirements.txt (diffusers, " \
        "nvdiffrast, xatlas); set repo_dir=THE_CLONE"
 
@@ -56,35 +56,28 @@ class InstantMeshMethod(UpstreamMethod):
 
     @classmethod
     def weight_paths(cls, repo_dir: Optional[str] = None, zero123plus: Optional[str] = None, **_: Any) -> List[tuple]:
-        root = Path(repo_dir).expanduser() if repo_dir else upstream_dir("InstantMesh")
-        code = Weights("repo_dir", "InstantMesh (src/models/lrm_mesh.py)", REPO, kind="repository")
+        root, code = repository(repo_dir, "InstantMesh", MARKER, REPO)
         rec = Weights("repo_dir", "ckpts/instant_mesh_large.ckpt",
                       "huggingface-cli download TencentARC/InstantMesh instant_mesh_large.ckpt --local-dir REPO/ckpts")
         unet = Weights("repo_dir", "ckpts/diffusion_pytorch_model.bin",
                        "huggingface-cli download TencentARC/InstantMesh diffusion_pytorch_model.bin --local-dir REPO/ckpts")
         z = Weights("zero123plus", "Zero123++ v1.2 diffusers folder (model_index.json)",
                     "huggingface-cli download sudo-ai/zero123plus-v1.2 --local-dir DIR")
-        zpath = first_existing([f"{zero123plus}/model_index.json"] if zero123plus else
-                               [root / "zero123plus-v1.2" / "model_index.json",
-                                hf_snapshot("sudo-ai/zero123plus-v1.2", "model_index.json")])
-        return [(code, first_existing([root / "src" / "models" / "lrm_mesh.py"]), str(root)),
+        return [code,
                 (rec, first_existing([root / "ckpts" / "instant_mesh_large.ckpt"]), str(root / "ckpts")),
                 (unet, first_existing([root / "ckpts" / "diffusion_pytorch_model.bin"]), str(root / "ckpts")),
-                (z, zpath, zero123plus or f"{root / 'zero123plus-v1.2'} (or the Hugging Face cache)")]
+                (z, *find_file(zero123plus, root / "zero123plus-v1.2", "sudo-ai/zero123plus-v1.2", "model_index.json"))]
 
     def __init__(self, repo_dir: Optional[str] = None, zero123plus: Optional[str] = None, steps: int = 75,
                  seed: int = 42, input_elevation_deg: Optional[float] = None, device: str = "cuda") -> None:
         self.check_available(repo_dir=repo_dir, zero123plus=zero123plus)
-        import sys
-
         from diffusers import DiffusionPipeline, EulerAncestralDiscreteScheduler
         from omegaconf import OmegaConf
 
         from moremouse.utils.checkpoint import load_torch_file
 
         (_, code, _), (_, rec, _), (_, unet, _), (_, z, _) = self.weight_paths(repo_dir=repo_dir, zero123plus=zero123plus)
-        root = code.parents[2]
-        sys.path.insert(0, str(root))  # InstantMesh's modules are imported as ``src.*`` from its root
+        root = import_repository(code, MARKER)  # InstantMesh's modules are imported as ``src.*`` from its root
         from src.utils.camera_util import get_zero123plus_input_cameras  # upstream
         from src.utils.train_util import instantiate_from_config  # upstream
 

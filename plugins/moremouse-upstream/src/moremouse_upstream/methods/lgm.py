@@ -23,8 +23,8 @@ from torch import Tensor
 from moremouse.cameras import Cameras
 
 from ..alignment import look_at_view, place
-from ..availability import Package, Weights, first_existing, hf_snapshot, upstream_dir
-from ..base import UpstreamMethod, render_gaussians
+from ..availability import Package, Weights, upstream_dir
+from ..base import UpstreamMethod, find_file, render_gaussians
 
 RADIUS, FOV, SIZE = 1.5, 49.1, 256
 VIEW = look_at_view((0.0, 0.0, RADIUS), (0.0, 1.0, 0.0), FOV, SIZE)
@@ -50,15 +50,11 @@ class LGMMethod(UpstreamMethod):
         d = upstream_dir("lgm")
         w = Weights("weights", "LGM model_fp16.safetensors",
                     "wget https://huggingface.co/ashawkey/LGM/resolve/main/model_fp16.safetensors")
-        path = first_existing([weights] if weights else [d / "model_fp16.safetensors",
-                                                          hf_snapshot("ashawkey/LGM", "model_fp16.safetensors")])
         m = Weights("imagedream", "ImageDream diffusers folder (model_index.json)",
                     "huggingface-cli download ashawkey/imagedream-ipmv-diffusers --local-dir DIR")
-        mpath = first_existing([f"{imagedream}/model_index.json"] if imagedream else
-                               [d / "imagedream-ipmv-diffusers" / "model_index.json",
-                                hf_snapshot("ashawkey/imagedream-ipmv-diffusers", "model_index.json")])
-        return [(w, path, weights or f"{d / 'model_fp16.safetensors'} (or the Hugging Face cache)"),
-                (m, mpath, imagedream or f"{d / 'imagedream-ipmv-diffusers'} (or the Hugging Face cache)")]
+        return [(w, *find_file(weights, d / "model_fp16.safetensors", "ashawkey/LGM")),
+                (m, *find_file(imagedream, d / "imagedream-ipmv-diffusers", "ashawkey/imagedream-ipmv-diffusers",
+                               "model_index.json"))]
 
     def __init__(self, weights: Optional[str] = None, imagedream: Optional[str] = None, steps: int = 30,
                  guidance_scale: float = 5.0, seed: int = 0, device: str = "cuda") -> None:

@@ -20,8 +20,8 @@ from torch import Tensor
 from moremouse.cameras import Cameras
 
 from ..alignment import look_at_view, place
-from ..availability import Package, Weights, first_existing, hf_snapshot, upstream_dir
-from ..base import UpstreamMethod, render_gaussians, sh_dc_to_rgb
+from ..availability import Package, Weights, upstream_dir
+from ..base import UpstreamMethod, find_file, render_gaussians, sh_dc_to_rgb
 
 DISTANCE, FOV, SIZE = 1.9, 40.0, 252
 VIEW = look_at_view((DISTANCE, 0.0, 0.0), (0.0, 0.0, 1.0), FOV, SIZE)
@@ -42,16 +42,13 @@ class TriplaneGSOfficial(UpstreamMethod):
 
     @classmethod
     def weight_paths(cls, weights: Optional[str] = None, config: Optional[str] = None, **_: Any) -> List[tuple]:
-        default = upstream_dir("triplane_gs") / "model_lvis_rel.ckpt"
         w = Weights("weights", "model_lvis_rel.ckpt",
                     "huggingface-cli download VAST-AI/TriplaneGaussian model_lvis_rel.ckpt --local-dir DIR")
-        path = first_existing([weights] if weights else [default, hf_snapshot("VAST-AI/TriplaneGaussian",
-                                                                            "model_lvis_rel.ckpt")])
-        cdef = upstream_dir("triplane_gs") / "config.yaml"
         c = Weights("config", "TriplaneGaussian config.yaml", "it is config.yaml at the root of the repository",
                     kind="config")
-        return [(w, path, weights or f"{default} (or the Hugging Face cache)"),
-                (c, first_existing([config or cdef]), config or str(cdef))]
+        d = upstream_dir("triplane_gs")
+        return [(w, *find_file(weights, d / "model_lvis_rel.ckpt", "VAST-AI/TriplaneGaussian")),
+                (c, *find_file(config, d / "config.yaml"))]
 
     def __init__(self, weights: Optional[str] = None, config: Optional[str] = None, device: str = "cuda") -> None:
         self.check_available(weights=weights, config=config)

@@ -23,8 +23,8 @@ from torch import Tensor
 
 from moremouse.cameras import Cameras
 
-from ..availability import Package, Weights, first_existing, hf_snapshot, upstream_dir
-from ..base import UpstreamMethod, render_gaussians, sh_dc_to_rgb
+from ..availability import Package, Weights, upstream_dir
+from ..base import UpstreamMethod, find_file, render_gaussians, sh_dc_to_rgb
 from ..canonical import search_yaw
 
 REPO = "git clone --recurse-submodules https://github.com/microsoft/TRELLIS; . ./setup.sh --basic --xformers " \
@@ -47,9 +47,7 @@ class TrellisMethod(UpstreamMethod):
         d = upstream_dir("trellis") / "TRELLIS-image-large"
         w = Weights("model_dir", "TRELLIS-image-large folder (pipeline.json + ckpts/)",
                     "huggingface-cli download JeffreyXiang/TRELLIS-image-large --local-dir DIR")
-        path = first_existing([f"{model_dir}/pipeline.json"] if model_dir else
-                              [d / "pipeline.json", hf_snapshot("JeffreyXiang/TRELLIS-image-large", "pipeline.json")])
-        return [(w, path, model_dir or f"{d} (or the Hugging Face cache)")]
+        return [(w, *find_file(model_dir, d, "JeffreyXiang/TRELLIS-image-large", "pipeline.json"))]
 
     def __init__(self, model_dir: Optional[str] = None, seed: int = 1, yaw_steps: int = 24,
                  device: str = "cuda") -> None:

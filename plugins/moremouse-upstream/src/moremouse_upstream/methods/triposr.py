@@ -28,8 +28,8 @@ from torch import Tensor
 from moremouse.cameras import Cameras
 
 from ..alignment import UpstreamView, place
-from ..availability import Weights, first_existing, hf_snapshot, upstream_dir
-from ..base import UpstreamMethod
+from ..availability import Weights, upstream_dir
+from ..base import UpstreamMethod, find_file
 
 #: TripoSR's input camera in the in-framework model frame (input-view frame: rotation I, origin 1.9 ahead)
 VIEW = UpstreamView(torch.eye(3), torch.tensor([0.0, 0.0, 1.9]), 40.0, 512)
@@ -55,9 +55,7 @@ class TripoSROfficial(UpstreamMethod):
 
     @classmethod
     def weight_paths(cls, weights: Optional[str] = None, **_: Any) -> List[tuple]:
-        default = upstream_dir("triposr") / "model.ckpt"
-        path = first_existing([weights] if weights else [default, hf_snapshot("stabilityai/TripoSR", "model.ckpt")])
-        return [(WEIGHTS, path, weights or f"{default} (or the Hugging Face cache)")]
+        return [(WEIGHTS, *find_file(weights, upstream_dir("triposr") / "model.ckpt", "stabilityai/TripoSR"))]
 
     @classmethod
     def extra_missing(cls, model: Optional[Mapping[str, Any]] = None, **_: Any) -> List[str]:
