@@ -44,3 +44,11 @@ def tiny_generation(**over):
            "eval": {"max_frames": 2, "views": ["front", "back", "left", "right"]}, "scenes_per_shard": 2}
     gen.update(over)
     return gen
+
+
+def centred_square_mask(cameras: Cameras, k: int) -> torch.Tensor:
+    """(V, H, W, 1) mask of ``cameras``' views: 1 on rows H//k .. (k-1)·H//k and the same columns."""
+    v, h, w = len(cameras), cameras.height, cameras.width
+    mask = torch.zeros(v, h, w, 1)
+    mask[:, h // k: (k - 1) * h // k, w // k: (k - 1) * w // k] = 1
+    return mask

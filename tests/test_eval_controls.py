@@ -14,7 +14,7 @@ from moremouse.data.plan import plan_scenes
 from moremouse.evaluation import EvalConfig, evaluate_methods, write_evaluation
 from moremouse.evaluation.control_report import beats_control
 from moremouse.evaluation.controls import blank_input, shuffled_index, shuffled_input
-from test_data_fakes import BallSource, tiny_generation
+from test_data_fakes import BallSource, centred_square_mask, tiny_generation
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -43,10 +43,8 @@ class Constant(ReconstructionMethod):
     label = "constant"
 
     def predict(self, input_rgb, input_mask, cameras, input_camera=None):
-        v, h, w = len(cameras), cameras.height, cameras.width
-        mask = torch.zeros(v, h, w, 1)
-        mask[:, h // 3: 2 * h // 3, w // 3: 2 * w // 3] = 1
-        return {"rgb": 1 - 0.3 * mask.expand(v, h, w, 3), "mask": mask}
+        mask = centred_square_mask(cameras, 3)
+        return {"rgb": 1 - 0.3 * mask.expand(*mask.shape[:3], 3), "mask": mask}
 
 
 class CopyColour(ReconstructionMethod):

@@ -23,6 +23,7 @@ from moremouse.baselines.base import ReconstructionMethod
 from moremouse.baselines.contract_check import (ContractViolation, check_method, check_missing_weights,
                                                 default_calls, output_problems)
 from moremouse.errors import ConfigError, InputNotFoundError
+from test_data_fakes import centred_square_mask
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 ROOT = Path(__file__).resolve().parents[1]
@@ -145,10 +146,8 @@ class Good(ReconstructionMethod):
     label = "good"
 
     def predict(self, input_rgb, input_mask, cameras, input_camera=None):
-        v, h, w = len(cameras), cameras.height, cameras.width
-        mask = torch.zeros(v, h, w, 1)
-        mask[:, h // 4: 3 * h // 4, w // 4: 3 * w // 4] = 1
-        return {"rgb": input_rgb.mean((0, 1)).expand(v, h, w, 3).clone(), "mask": mask}
+        mask = centred_square_mask(cameras, 4)
+        return {"rgb": input_rgb.mean((0, 1)).expand(*mask.shape[:3], 3).clone(), "mask": mask}
 
 
 class WrongShape(Good):
