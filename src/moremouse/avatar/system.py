@@ -17,8 +17,8 @@ import lightning as L
 import torch
 
 from ..registry import register
-from ..systems.optim import build_optimizer, build_scheduler
-from ..systems.rng import get_rng_state, set_rng_state
+from ..systems.optim import lightning_optimizers
+from ..systems.rng import RngCheckpointMixin
 from ..utils.config import plain_dict
 from ..utils.images import save_png
 from .data import batch_pose
@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 
 @register("system", "agam")
-class AGAMSystem(L.LightningModule):
+class AGAMSystem(RngCheckpointMixin, L.LightningModule):
     """AGAM Gaussian-avatar training on a multi-view capture (L1 + SSIM + LPIPS + TV, the paper's objective).
 
     Args:
@@ -99,20 +99,7 @@ class AGAMSystem(L.LightningModule):
 
     # -- optimisation -------------------------------------------------------------------------
     def configure_optimizers(self):
-        o = self.optim_cfg
-        opt = build_optimizer(self.parameters(), lr=float(o.get("lr", 3e-3)), weight_decay=float(o.get("weight_decay", 0.0)),
-                              betas=o.get("betas", (0.9, 0.99)))
-        total = o.get("total_steps") or getattr(self.trainer, "max_steps", -1)
-        if not total or total < 0:
-            total = getattr(self.trainer, "estimated_stepping_batches", 1)
-        sched = build_scheduler(opt, int(o.get("warmup_steps", 0)), int(total), float(o.get("min_lr_ratio", 0.0)))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
-
-    def on_save_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
-        checkpoint["moremouse_rng"] = get_rng_state()
-
-    def on_load_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
-        set_rng_state(checkpoint.get("moremouse_rng"))
+        return lightning_optimizers(self, self.optim_cfg, lr=3e-3, weight_decay=0.0, betas=(0.9, 0.99), warmup_steps=0)
 
 
 def load_avatar(ckpt_path: Any, map_location: Any = "cpu") -> AGAMAvatar:

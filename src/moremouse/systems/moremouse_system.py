@@ -21,15 +21,15 @@ from ..models import MoReMouseNet
 from ..registry import register
 from ..utils.config import plain_dict as _plain
 from ..utils.images import save_png, tile_grid
-from .optim import build_optimizer, build_scheduler
-from .rng import get_rng_state, set_rng_state
+from .optim import lightning_optimizers
+from .rng import RngCheckpointMixin
 from .targets import flatten_views, gather_pixels, resize_targets, sample_patches, sample_pixels, target_cameras
 
 log = logging.getLogger(__name__)
 
 
 @register("system", "moremouse")
-class MoReMouseSystem(L.LightningModule):
+class MoReMouseSystem(RngCheckpointMixin, L.LightningModule):
     """MoReMouse stage-1 training: triplane LRM + NeRF with the paper's composite loss.
 
     Args:
@@ -134,21 +134,7 @@ class MoReMouseSystem(L.LightningModule):
 
     # -- optimisation -------------------------------------------------------------------------
     def configure_optimizers(self):
-        o = self.optim_cfg
-        opt = build_optimizer(self.parameters(), lr=float(o.get("lr", 1e-5)), weight_decay=float(o.get("weight_decay", 0.05)),
-                              betas=o.get("betas", (0.9, 0.95)))
-        total = o.get("total_steps") or getattr(self.trainer, "max_steps", -1)
-        if not total or total < 0:
-            total = getattr(self.trainer, "estimated_stepping_batches", 1)
-        sched = build_scheduler(opt, int(o.get("warmup_steps", 3000)), int(total), float(o.get("min_lr_ratio", 0.0)))
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
-
-    # -- exact resume: RNG streams travel with the checkpoint ---------------------------------
-    def on_save_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
-        checkpoint["moremouse_rng"] = get_rng_state()
-
-    def on_load_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
-        set_rng_state(checkpoint.get("moremouse_rng"))
+        return lightning_optimizers(self, self.optim_cfg, lr=1e-5, weight_decay=0.05, betas=(0.9, 0.95), warmup_steps=3000)
 
 
 def with_scene_terms(flat: Dict[str, torch.Tensor], pred: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from typing import Any, Dict, Iterable, Mapping, Sequence
 
 import torch
 
@@ -30,3 +30,21 @@ def warmup_cosine_lambda(warmup_steps: int, total_steps: int, min_ratio: float =
 
 def build_scheduler(optimizer: torch.optim.Optimizer, warmup_steps: int, total_steps: int, min_ratio: float = 0.0):
     return torch.optim.lr_scheduler.LambdaLR(optimizer, warmup_cosine_lambda(warmup_steps, total_steps, min_ratio))
+
+
+def lightning_optimizers(module: Any, optim_cfg: Mapping[str, Any], *, lr: float, weight_decay: float,
+                         betas: Sequence[float], warmup_steps: int) -> Dict[str, Any]:
+    """What a LightningModule's ``configure_optimizers`` returns: AdamW over ``module``'s trainable
+    parameters and the warm-up + cosine schedule, stepped every optimisation step.
+
+    ``optim_cfg`` keys (the keyword arguments are their defaults): lr, weight_decay, betas,
+    warmup_steps, min_lr_ratio [0.0], total_steps [None: ``module.trainer.max_steps``, or when that
+    is unset, ``module.trainer.estimated_stepping_batches``]."""
+    o = optim_cfg
+    opt = build_optimizer(module.parameters(), lr=float(o.get("lr", lr)),
+                          weight_decay=float(o.get("weight_decay", weight_decay)), betas=o.get("betas", betas))
+    total = o.get("total_steps") or getattr(module.trainer, "max_steps", -1)
+    if not total or total < 0:
+        total = getattr(module.trainer, "estimated_stepping_batches", 1)
+    sched = build_scheduler(opt, int(o.get("warmup_steps", warmup_steps)), int(total), float(o.get("min_lr_ratio", 0.0)))
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

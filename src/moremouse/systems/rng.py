@@ -28,3 +28,14 @@ def set_rng_state(state: Dict[str, Any]) -> None:
     torch.set_rng_state(torch.as_tensor(state["torch"], dtype=torch.uint8))
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+class RngCheckpointMixin:
+    """LightningModule checkpoint hooks (put before ``L.LightningModule`` in the bases): every RNG
+    stream travels with the checkpoint under ``moremouse_rng``, so a resumed run draws the same."""
+
+    def on_save_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
+        checkpoint["moremouse_rng"] = get_rng_state()
+
+    def on_load_checkpoint(self, checkpoint: Dict[str, Any]) -> None:
+        set_rng_state(checkpoint.get("moremouse_rng"))
