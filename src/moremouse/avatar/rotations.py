@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..body.lbs import quat_mul  # re-exported: the avatar's callers import it from here
+
 
 def rotmat_to_quat(R: Tensor) -> Tensor:
     """(...,3,3) rotation matrices -> (...,4) unit quaternions wxyz with w >= 0 (Shepperd's method:
@@ -24,16 +26,6 @@ def rotmat_to_quat(R: Tensor) -> Tensor:
     q = torch.gather(q, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2) / 2
     q = q * torch.where(q[..., :1] < 0, -1.0, 1.0)
     return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-
-
-def quat_mul(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product a ⊗ b of (...,4) wxyz quaternions (rotation b first, then a)."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([aw * bw - ax * bx - ay * by - az * bz,
-                        aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx,
-                        aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
 def orthonormalise(M: Tensor) -> Tensor:

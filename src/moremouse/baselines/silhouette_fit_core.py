@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from ..body.base import BodyModel, PoseParams
-from ..body.lbs import axis_angle_to_matrix, skin_vertices
+from ..body.lbs import axis_angle_to_matrix, quat_mul, skin_vertices
 from ..body.pose_behaviours import joint_limits
 from ..errors import ConfigError
 
@@ -37,14 +37,6 @@ def aa_to_quat(aa: Tensor) -> Tensor:
     k = torch.where(small, 0.5 - th2 / 48.0, torch.sin(th / 2) / th)
     w = torch.where(small, 1.0 - th2 / 8.0, torch.cos(th / 2))
     return torch.cat([w, aa * k], -1)
-
-
-def quat_mul(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product of (...,4) quaternions (w, x, y, z): the rotation b, then a."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
 def quat_to_aa(q: Tensor) -> Tensor:

@@ -56,6 +56,16 @@ def matrix_to_axis_angle(R: Tensor) -> Tensor:
     return torch.where(s > 1e-12, v / s.clamp_min(1e-12) * ang, 2 * v)
 
 
+def quat_mul(a: Tensor, b: Tensor) -> Tensor:
+    """Hamilton product a ⊗ b of (...,4) wxyz quaternions (rotation b first, then a)."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack([aw * bw - ax * bx - ay * by - az * bz,
+                        aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx,
+                        aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
 def make_transform(R: Tensor, t: Tensor) -> Tensor:
     """(...,3,3) linear part + (...,3) translation -> (...,4,4) homogeneous transforms."""
     top = torch.cat([R, t.unsqueeze(-1)], dim=-1)
@@ -149,5 +159,5 @@ def lbs(local_rot: Tensor, offsets: Tensor, parents: Tensor, G_rest_inv: Tensor,
     return skin_vertices(A, rest_vertices, weights), G[..., :3, 3], A, G
 
 
-__all__ = ["skew", "axis_angle_to_matrix", "matrix_to_axis_angle", "make_transform", "rigid_inverse", "tree_levels",
+__all__ = ["skew", "axis_angle_to_matrix", "matrix_to_axis_angle", "quat_mul", "make_transform", "rigid_inverse", "tree_levels",
            "forward_kinematics", "skinning_transforms", "skin_vertices", "lbs"]

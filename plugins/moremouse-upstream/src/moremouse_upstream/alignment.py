@@ -37,6 +37,7 @@ from typing import Dict, Sequence
 import torch
 from torch import Tensor
 
+from moremouse.body.lbs import quat_mul as quat_multiply  # wxyz Hamilton product, rotation a after b
 from moremouse.cameras import Cameras, look_at
 from moremouse.cameras.rigs import intrinsics_from_fov
 
@@ -103,14 +104,6 @@ def rotmat_to_quat(R: Tensor) -> Tensor:
     q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
     q = q / q.norm(dim=-1, keepdim=True)
     return torch.where(q[..., :1] < 0, -q, q)
-
-
-def quat_multiply(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product of wxyz quaternions a (...,4) and b (...,4): rotation a after b."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
 @dataclass(frozen=True)
