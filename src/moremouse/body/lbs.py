@@ -159,5 +159,5 @@ def lbs(local_rot: Tensor, offsets: Tensor, parents: Tensor, G_rest_inv: Tensor,
     return skin_vertices(A, rest_vertices, weights), G[..., :3, 3], A, G
 
 
-__all__ = ["skew", "axis_angle_to_matrix", "matrix_to_axis_angle", "quat_mul", "make_transform", "rigid_inverse", "tree_levels",
-           "forward_kinematics", "skinning_transforms", "skin_vertices", "lbs"]
+__all__ = ["skew", "axis_angle_to_matrix", "matrix_to_axis_angle", "quat_mul", "make_transform", "rigid_inverse",
+           "tree_levels", "forward_kinematics", "skinning_transforms", "skin_vertices", "lbs"]

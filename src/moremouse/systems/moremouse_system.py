@@ -134,7 +134,8 @@ class MoReMouseSystem(RngCheckpointMixin, L.LightningModule):
 
     # -- optimisation -------------------------------------------------------------------------
     def configure_optimizers(self):
-        return lightning_optimizers(self, self.optim_cfg, lr=1e-5, weight_decay=0.05, betas=(0.9, 0.95), warmup_steps=3000)
+        return lightning_optimizers(self, self.optim_cfg, lr=1e-5, weight_decay=0.05, betas=(0.9, 0.95),
+                                    warmup_steps=3000)
 
 
 def with_scene_terms(flat: Dict[str, torch.Tensor], pred: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:

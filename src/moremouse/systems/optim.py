@@ -46,5 +46,6 @@ def lightning_optimizers(module: Any, optim_cfg: Mapping[str, Any], *, lr: float
     total = o.get("total_steps") or getattr(module.trainer, "max_steps", -1)
     if not total or total < 0:
         total = getattr(module.trainer, "estimated_stepping_batches", 1)
-    sched = build_scheduler(opt, int(o.get("warmup_steps", warmup_steps)), int(total), float(o.get("min_lr_ratio", 0.0)))
+    sched = build_scheduler(opt, int(o.get("warmup_steps", warmup_steps)), int(total),
+                            float(o.get("min_lr_ratio", 0.0)))
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
