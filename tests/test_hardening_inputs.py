@@ -203,6 +203,8 @@ def test_plans_without_scenes_are_refused():
 def _wrapped(tmp_path, body):
     """Run ``body`` (the command function's code) through ``hydra_entry`` in a fresh process."""
     code = ("import os, signal, sys\n"
+            # a test run launched in the background (nohup ... &) inherits SIGINT ignored; a user's shell does not
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "from moremouse.cli._hydra import hydra_entry\n"
             "from moremouse.errors import ConfigError\n\n"
             "def fn(cfg):\n" + textwrap.indent(textwrap.dedent(body), "    ") + "\n\n"
