@@ -98,3 +98,17 @@ def test_bad_configs(capture, tmp_path):
         CaptureEvalConfig(resolution=4)
     with pytest.raises(InputError):
         _set(tmp_path)  # not a capture
+
+
+def test_masks_from_a_registered_segmenter(capture):
+    """A capture's images segmented by a registered segmenter instead of its own masks."""
+    from moremouse.evaluation.capture_eval import describe
+    from moremouse.metrics import mask_iou
+
+    root, _ = capture
+    seg = _set(root, placement="params", max_items=2, segmenter={"name": "grabcut"})
+    given = _set(root, placement="params", max_items=2)
+    assert describe(seg)["masks"].startswith("segmenter")
+    for a, b in zip(seg.items, given.items):
+        assert a.target_mask.sum() > 0
+        assert float(mask_iou(a.target_mask, b.target_mask).mean()) > 0.5  # GrabCut's dark-mouse prior on a grey floor
