@@ -34,7 +34,8 @@ def test_eval_template_only(tmp_path, shared_cache):
     from moremouse.utils.paths import assets_dir
 
     if assets_dir() is None:  # no real assets: the real set is skipped with one warning
-        assert "real-data evaluation skipped" in r.stderr and not (tmp_path / "ev" / "real").exists()
+        assert "real-data evaluation skipped" in r.stdout + r.stderr, (r.stdout[-2000:], r.stderr[-2000:])
+        assert not (tmp_path / "ev" / "real").exists()
         return
     real = list(csv.DictReader(open(tmp_path / "ev" / "real" / "results.csv")))
     assert [row["method"] for row in real] == ["template", "mean_target", "silhouette_fit"]
