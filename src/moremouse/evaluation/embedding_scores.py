@@ -38,6 +38,8 @@ class EmbeddingScorer:
         self.mm_per_unit = 1.0 / float(source.mm_to_unit)
         self._frame: Optional[int] = None
         self._verts: Optional[Tensor] = None
+        self._points_key: Optional[tuple] = None
+        self._points: Optional[Tensor] = None
 
     @classmethod
     def from_manifest(cls, manifest: Mapping[str, Any], device: str = "cpu") -> "EmbeddingScorer":
@@ -54,7 +56,16 @@ class EmbeddingScorer:
 
     @torch.no_grad()
     def surface_points(self, frame: int, cameras: Cameras) -> Tensor:
-        """(V,H,W,3) scene-frame surface point seen by each pixel (0 where the mesh does not cover it)."""
+        """(V,H,W,3) scene-frame surface point seen by each pixel (0 where the mesh does not cover it);
+        the last frame's rasterization is reused while its cameras stay the same (every method of
+        a scene is scored in the same cameras)."""
+        key = (int(frame), cameras.width, cameras.height,
+               *(x.detach().cpu().numpy().tobytes() for x in (cameras.K, cameras.R, cameras.t)))
+        if self._points_key != key:
+            self._points, self._points_key = self._rasterize_points(frame, cameras), key
+        return self._points
+
+    def _rasterize_points(self, frame: int, cameras: Cameras) -> Tensor:
         verts = self.vertices(frame)
         dev = self.vertex_colors.device
         out = self.source.renderer(verts.to(dev), self.source.body.faces.to(dev), cameras.to(dev),
@@ -114,9 +125,11 @@ class EmbeddingSuite:
 
     def summary(self) -> Dict[str, Optional[float]]:
         """Means over the finite values (None when none: the method renders no embedding)."""
+        from ..metrics.report import _num
+
         out: Dict[str, Optional[float]] = {}
         for k, vals in self.values.items():
-            finite = [v for v in vals if v == v and abs(v) != float("inf")]
+            finite = [v for v in vals if _num(v) is not None]
             out[k] = sum(finite) / len(finite) if finite else None
         return out
 

@@ -21,8 +21,7 @@ from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..errors import ConfigError
 from ..perceptual import lpips_or_reason
 from ..data.targets import resize_targets
-from ..metrics.embedding import EMBEDDING_KEYS
-from ..metrics.image import METRIC_KEYS
+from ..metrics.report import table_keys
 from ..metrics import (MetricSuite, carve_visual_hull, paired_comparisons, paired_markdown, render_hull_masks,
                        write_per_view_csv, write_results_table, write_summary_json)
 from ..utils.images import save_png, tile_grid
@@ -230,12 +229,6 @@ def _split_results(results: Mapping[str, Mapping[str, Any]]):
     return per_view, controls_pv, out
 
 
-def _table_keys(results: Mapping[str, Mapping[str, Any]]) -> Tuple[str, ...]:
-    """The image metrics, plus the embedding scores when any method has them."""
-    has_emb = any(r.get(k) is not None for r in results.values() for k in EMBEDDING_KEYS)
-    return tuple(METRIC_KEYS) + (tuple(EMBEDDING_KEYS) if has_emb else ())
-
-
 def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, main_method: str,
                      notes: Optional[Mapping[str, Any]] = None) -> Dict[str, Path]:
     """``summary.json`` (main method: psnr, ssim, lpips, iou, and its input controls), ``results.{csv,md,png}``
@@ -259,7 +252,7 @@ def write_evaluation(results: Mapping[str, Mapping[str, Any]], out_dir: Path, ma
     if blind:
         note.setdefault("input_blind", "; ".join(f"{n}: {', '.join(c)}" for n, c in blind.items()))
     paths = {"summary": write_summary_json(out_dir / "summary.json", main, note)}
-    keys = _table_keys(results)
+    keys = table_keys(results)
     paths.update(write_results_table(results, out_dir, stem="results", keys=keys))
     lines = [f"# Evaluation ({main.get('count')} views)", "", paths["md"].read_text(), ""]
     lines += controls_markdown(results)

@@ -13,14 +13,9 @@ from typing import Any, Dict, Mapping, Sequence
 
 from ..metrics.embedding import EMBEDDING_KEYS
 from ..metrics.image import METRIC_KEYS
-from ..metrics.report import _num, markdown_table
+from ..metrics.report import _num, markdown_table, table_keys
 from ..utils.paths import atomic_path
 from .paper_numbers import COMPARABLE, PAPER_TABLES
-
-
-def _keys(results: Mapping[str, Mapping[str, Any]]) -> Sequence[str]:
-    emb = any(r.get(k) is not None for r in results.values() for k in EMBEDDING_KEYS)
-    return tuple(METRIC_KEYS) + (tuple(EMBEDDING_KEYS) if emb else ())
 
 
 def method_status() -> Dict[str, str]:
@@ -60,7 +55,7 @@ def paper_tables_markdown(sets: Mapping[str, Mapping[str, Mapping[str, Any]]],
         lines += [f"## {name}: measured here", ""]
         if notes and notes.get(name):
             lines += [notes[name], ""]
-        lines += [markdown_table(rows, _keys(results)), ""]
+        lines += [markdown_table(rows, table_keys(results)), ""]
         ref = COMPARABLE.get(name)
         if ref:
             t = PAPER_TABLES[ref]

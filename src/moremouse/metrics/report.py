@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
 
 from ..utils.paths import atomic_path
+from .embedding import EMBEDDING_KEYS
 from .image import METRIC_KEYS
 
 #: the four image metrics, then the embedding scores of :mod:`.embedding` (PSNR inside the mask,
@@ -32,6 +33,12 @@ def _num(v) -> Optional[float]:
     except (TypeError, ValueError):
         return None
     return f if math.isfinite(f) else None
+
+
+def table_keys(results: Mapping[str, Mapping]) -> tuple:
+    """The image metrics, plus the embedding scores when any method has them."""
+    has_emb = any(r.get(k) is not None for r in results.values() for k in EMBEDDING_KEYS)
+    return tuple(METRIC_KEYS) + (tuple(EMBEDDING_KEYS) if has_emb else ())
 
 
 def _best(results: Mapping[str, Mapping], key: str) -> Optional[float]:
