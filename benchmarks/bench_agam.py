@@ -2,9 +2,9 @@
 64 dense views at 256² and 800², and the dense-view generation rate from the avatar against the mesh
 source at the tiny data config. The last printed line is JSON.
 
-- Training step: the embedded default avatar (``avatar=tiny``, U = 128) on the embedded default's body
-  (procedural, ``target_vertices: 2000``), one frame, ``views_per_step`` = 2 DANNCE-like views at
-  192×171 (the synthetic capture's size); target = the textured mesh rendered in those views with
+- Training step: the embedded default avatar (``avatar=tiny`` with ``experiment=agam``'s ``avatar``
+  overrides, U = 128) on the embedded default's body (procedural, ``target_vertices: 2000``), one frame,
+  ``views_per_step`` = 2 DANNCE-like views at the synthetic capture's size (``experiment=agam``); target = the textured mesh rendered in those views with
   soft silhouettes (as the synthetic capture). Step = forward + splat + AvatarLoss (L1 + SSIM + TV;
   LPIPS absent without the trunk) + backward + Adam. Median of ``--steps`` after one warm-up;
   peak memory = ru_maxrss after the steps and its growth over the peak before the first step
@@ -44,8 +44,15 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def experiment_node(key: str) -> dict:
+    """A plain node of ``experiment=agam`` (its own keys, above the ``avatar=tiny`` defaults)."""
+    node = OmegaConf.load(CONFIGS / "experiment" / "agam.yaml").get(key)
+    return OmegaConf.to_container(node, resolve=False) if node is not None else {}
+
+
 def avatar_cfg(quick: bool) -> dict:
     cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "avatar" / "tiny.yaml"), resolve=True)
+    cfg.update(experiment_node("avatar"))
     if quick:
         cfg.update(uv_resolution=32, depth=2, base_channels=4, style_dim=8)
     return cfg
@@ -61,7 +68,10 @@ def training_step(quick: bool, steps: int) -> dict:
     torch.manual_seed(0)
     avatar = build_avatar(cfg, BODY)
     crit = AvatarLoss(**{k: v for k, v in cfg["loss"].items()})
-    cams = dannce_like_rig().resized(192, 171)[:2]
+    rig = dannce_like_rig()
+    side = int(experiment_node("avatar_data")["synthetic"]["image_size"]) if not quick else 96
+    size = (side, round(rig.height * side / rig.width))  # as the synthetic capture (longer side = image_size)
+    cams = rig.resized(*size)[:2]
     pose = avatar.body.rest_params(1)
     pose.translation = torch.tensor([[0.0, 0.0, 30.0]])
     with torch.no_grad():  # ground truth: the textured mesh in the same views, over the avatar's background
@@ -85,9 +95,10 @@ def training_step(quick: bool, steps: int) -> dict:
     rss0 = rss_mb()  # peak so far (body, embedding, target render); the steps' own peak is measured above it
     step()  # warm-up
     times = [step() for _ in range(steps)]
-    return {"avatar": f"tiny (U={cfg['uv_resolution']})", "gaussians": avatar.num_gaussians,
+    return {"avatar": f"tiny (U={cfg['uv_resolution']}, supersample {cfg.get('supersample', 1)})",
+            "gaussians": avatar.num_gaussians,
             "parameters": sum(p.numel() for p in avatar.parameters()), "views_per_step": 2,
-            "image": [171, 192], "mask_fraction": round(float((target["mask"] > 0.5).float().mean()), 4),
+            "image": [size[1], size[0]], "mask_fraction": round(float((target["mask"] > 0.5).float().mean()), 4),
             "steps": steps, "step_s_median": round(statistics.median(times), 4),
             "step_s_min": round(min(times), 4), "peak_rss_growth_mb": round(rss_mb() - rss0, 1),
             "peak_rss_mb": round(rss_mb(), 1)}

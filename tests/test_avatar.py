@@ -149,6 +149,83 @@ def test_render_outputs_and_pose_batches(avatar):
         avatar.render(type(pose).cat([pose] * 2), cams)
 
 
+def test_supersample_is_the_box_filtered_larger_render(avatar):
+    """supersample=k renders at k× the camera size and averages k×k blocks (colour, alpha, depth by alpha)."""
+    import torch.nn.functional as F
+
+    from moremouse.errors import ConfigError
+
+    cams = dannce_like_rig().resized(40, 36)[:2]
+    pose = _pose(avatar.body, seed=5)
+    pose.translation = torch.tensor([[0.0, 0.0, 30.0]])
+    with torch.no_grad():
+        gauss = avatar(pose)
+        big = avatar.splat(gauss, 0, cams.resized(80, 72))
+        avatar.supersample = 2
+        try:
+            ss = avatar.splat(gauss, 0, cams)
+        finally:
+            avatar.supersample = 1
+        plain = avatar.splat(gauss, 0, cams)
+    pool = lambda x: F.avg_pool2d(x.permute(0, 3, 1, 2), 2).permute(0, 2, 3, 1)  # noqa: E731
+    assert ss["rgb"].shape == plain["rgb"].shape == (2, 36, 40, 3)
+    torch.testing.assert_close(ss["rgb"], pool(big["rgb"]))
+    torch.testing.assert_close(ss["mask"], pool(big["mask"]))
+    hit = ss["mask"] > 0.5
+    torch.testing.assert_close(ss["depth"][hit], (pool(big["depth"] * big["mask"]) / pool(big["mask"]))[hit])
+    assert float((ss["mask"] - plain["mask"]).abs().max()) > 0.05  # it is a different (antialiased) picture
+    with pytest.raises(ConfigError, match="supersample"):
+        AGAMAvatar(BODY, uv_resolution=16, depth=1, base_channels=4, style_dim=8, embedding=False, supersample=0)
+
+
+def test_knn_init_size_is_the_neighbour_spacing():
+    """init_size=knn: in-plane surfel size = init_scale × mean distance to the 3 nearest Gaussians."""
+    from moremouse.avatar.model import knn_spacing
+    from moremouse.errors import ConfigError
+
+    g = torch.stack(torch.meshgrid(torch.arange(6.0), torch.arange(5.0), indexing="ij"), -1).reshape(-1, 2) * 0.4
+    grid = torch.cat([g, torch.zeros(len(g), 1)], 1)
+    sp = knn_spacing(grid)
+    assert sp.shape == (30,) and torch.allclose(sp[7], torch.tensor(0.4))  # an inner point: 3 neighbours at 0.4
+    assert float(sp.max()) <= 0.4 * (1 + 2 ** 0.5 + 1) / 3 + 1e-6
+    assert knn_spacing(grid[:1]).tolist() == [0.0]
+    av = AGAMAvatar(BODY, uv_resolution=16, depth=1, base_channels=4, style_dim=8, embedding=False, init_size="knn",
+                    init_scale=0.5, init_thickness=0.2)
+    expect = (0.5 * knn_spacing(av.layout.mu0)).clamp_min(1e-4)
+    torch.testing.assert_close(av.log_scale0[:, 0].exp(), expect)
+    torch.testing.assert_close(av.log_scale0[:, 2].exp(), 0.2 * expect)
+    with pytest.raises(ConfigError, match="init_size"):
+        AGAMAvatar(BODY, uv_resolution=16, depth=1, base_channels=4, style_dim=8, embedding=False, init_size="area")
+
+
+def test_bake_texture_recovers_a_texture_from_views():
+    """real_frame.bake_texture (the leak-free real-frame reference): a texture baked from renders of a
+    textured mesh re-renders those views far closer than a flat texture, and an unseen texel gets the
+    mean colour."""
+    from moremouse.avatar.real_frame import bake_texture
+    from moremouse.metrics.image import psnr
+    from moremouse.registry import build, build_from_cfg
+
+    body = build_from_cfg("body", dict(BODY))
+    pose = body.rest_params(1)
+    verts = body(pose).vertices[0] + torch.tensor([0.0, 0.0, 30.0])
+    mesh = {"vertices": verts, "faces": body.faces, "uvs": body.uvs, "uv_faces": body.uv_faces}
+    cams = dannce_like_rig().resized(96, 85)
+    rend = build("renderer", "mesh", soft_silhouette=False, background=(0.0, 0.0, 0.0))
+    tex_true = torch.rand(8, 8, 3).repeat_interleave(8, 0).repeat_interleave(8, 1)  # blocky 64² texture
+    with torch.no_grad():
+        gt = rend(verts, body.faces, cams, uvs=body.uvs, uv_faces=body.uv_faces, texture=tex_true)
+        baked = bake_texture(mesh, cams, gt["rgb"], gt["alpha"], size=64)
+        again = rend(verts, body.faces, cams, uvs=body.uvs, uv_faces=body.uv_faces, texture=baked)
+        flat = rend(verts, body.faces, cams, uvs=body.uvs, uv_faces=body.uv_faces,
+                    texture=tex_true.mean((0, 1)).expand(64, 64, 3).contiguous())
+    inside = gt["alpha"] > 0.5
+    err = lambda x: float(((x["rgb"] - gt["rgb"]) ** 2)[inside.expand_as(gt["rgb"])].mean())  # noqa: E731
+    assert baked.shape == (64, 64, 3) and float(baked.min()) >= 0 and float(baked.max()) <= 1
+    assert err(again) < 0.3 * err(flat), (err(again), err(flat))
+    assert float(psnr(again["rgb"], gt["rgb"]).mean()) > float(psnr(flat["rgb"], gt["rgb"]).mean()) + 3
+
+
 def test_embedding_channels_rendered():
     av = AGAMAvatar(BODY, uv_resolution=16, depth=1, base_channels=4, style_dim=8, embedding=True)
     assert av.layout.embedding.shape == (av.num_gaussians, 3)

@@ -58,13 +58,15 @@ def test_projection_matches_gsplat_reference():
     cov_ref, _ = ref._quat_scale_to_covar_preci(quats, scales, compute_preci=False)
     torch.testing.assert_close(cov_ours, cov_ref, rtol=1e-10, atol=1e-12)
     proj = project_gaussians(means, cov_ours, cams.viewmats, cams.K, W, H, near=0.01, far=100.0)
-    radii_ref, m2d_ref, depth_ref, conics_ref, _ = ref._fully_fused_projection(
-        means, cov_ref, cams.viewmats, cams.K, W, H, eps2d=0.3, near_plane=0.01, far_plane=100.0)
+    radii_ref, m2d_ref, depth_ref, conics_ref, comp_ref = ref._fully_fused_projection(
+        means, cov_ref, cams.viewmats, cams.K, W, H, eps2d=0.3, near_plane=0.01, far_plane=100.0,
+        calc_compensations=True)
     vis_ref = (radii_ref > 0).all(-1)
     assert vis_ref.sum() > 100
     torch.testing.assert_close(proj.depths, depth_ref)
     torch.testing.assert_close(proj.means2d[vis_ref], m2d_ref[vis_ref])
     torch.testing.assert_close(proj.conics[vis_ref], conics_ref[vis_ref])
+    torch.testing.assert_close(proj.compensation[vis_ref], comp_ref[vis_ref])
     # Intermediate steps agree too (world->camera, Jacobian projection).
     mc, cc = ref._world_to_cam(means, cov_ref, cams.viewmats)
     m2, c2 = ref._persp_proj(mc, cc, cams.K, W, H)
@@ -83,12 +85,12 @@ def test_projection_matches_gsplat_reference():
     assert (vis_ref ^ proj.visible).float().mean() < 0.05
 
 
-@pytest.mark.parametrize("tile_size", [16, 8])
-def test_tiled_matches_bruteforce(tile_size):
+@pytest.mark.parametrize("tile_size,antialiased", [(16, False), (8, False), (16, True)])
+def test_tiled_matches_bruteforce(tile_size, antialiased):
     means, quats, scales, opac, colors = random_scene(300, channels=5)
     cams = rig(3, 40, height=36)
     bg = torch.tensor([0.2, 0.4, 0.6, 0.0, 1.0], dtype=torch.float64)
-    kw = dict(width=cams.width, height=cams.height, near=0.01, far=100.0, backgrounds=bg)
+    kw = dict(width=cams.width, height=cams.height, near=0.01, far=100.0, backgrounds=bg, antialiased=antialiased)
     a = rasterize_torch(means, quats, scales, opac, colors, cams.viewmats, cams.K, tile_size=tile_size,
                         max_entries=20_000, **kw)  # small chunks: many chunks exercised
     b = rasterize_bruteforce(means, quats, scales, opac, colors, cams.viewmats, cams.K, **kw)
@@ -96,8 +98,8 @@ def test_tiled_matches_bruteforce(tile_size):
     for k in ("colors", "alpha", "depth"):
         assert a[k].shape == b[k].shape
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-5)
-    # Early termination is active: some pixels saturate.
-    assert (1 - a["alpha"]).min() < 1e-3
+    # Early termination is active: some pixels saturate (the antialiased scene is fainter).
+    assert (1 - a["alpha"]).min() < (1e-2 if antialiased else 1e-3)
 
 
 def test_float32_matches_bruteforce_and_renderer_interface():
@@ -167,18 +169,46 @@ def test_bad_input_messages():
     with pytest.raises(ValueError, match="backend"):
         GaussianRenderer(backend="optix")
 
+def test_antialiased_compensation_keeps_splat_weight():
+    """Antialiased mode: compensation = sqrt(det Σ2d / det(Σ2d + eps·I)), so a sub-pixel splat's summed
+    alpha stays the undilated Gaussian's integral 2π·o·sqrt(det Σ2d) wherever it falls on the pixel
+    grid; classic dilation grows it, and an undilated splat's sum aliases with its sub-pixel position."""
+    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=torch.float64)
+    scales = torch.full((1, 3), 0.008, dtype=torch.float64)
+    opac, ones = torch.tensor([0.5], dtype=torch.float64), torch.ones(1, 3, dtype=torch.float64)
+    cams = rig(1, 64)
+    total = {}
+    for shift in (0.0, 0.01):  # the rig looks at the origin: a pixel corner, then ~half a pixel off
+        means = torch.tensor([[shift, 0.7 * shift, 0.0]], dtype=torch.float64)
+        for name, eps, aa in (("tiny", 1e-6, False), ("classic", 0.3, False), ("antialiased", 0.3, True)):
+            proj = project_gaussians(means, covariance_3d(quats, scales), cams.viewmats, cams.K, 64, 64, eps2d=eps)
+            raw = proj.cov2d[0, 0] - eps * torch.eye(2, dtype=torch.float64)
+            torch.testing.assert_close(proj.compensation[0, 0], (raw.det() / proj.cov2d[0, 0].det()).sqrt())
+            out = rasterize_torch(means, quats, scales, opac, ones, cams.viewmats, cams.K, 64, 64, eps2d=eps,
+                                  antialiased=aa)
+            total[name, shift] = float(out["alpha"].sum())
+        integral = 0.5 * 2 * math.pi * float(raw.det().sqrt())
+        assert 0.3 < float(raw.det() ** 0.25) < 1.0  # a sub-pixel splat, where the dilation matters
+        assert total["classic", shift] > 1.5 * integral
+        assert abs(total["antialiased", shift] - integral) < 0.04 * integral
+    assert abs(total["antialiased", 0.0] - total["antialiased", 0.01]) < 0.01 * total["antialiased", 0.0]
+    assert abs(total["tiny", 0.0] - total["tiny", 0.01]) > 0.05 * total["tiny", 0.0]
+    assert GaussianRenderer(backend="torch", antialiased=True).antialiased
+
 
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_cuda_torch_backend_matches_gsplat():
+@pytest.mark.parametrize("antialiased", [False, True])
+def test_cuda_torch_backend_matches_gsplat(antialiased):
     pytest.importorskip("gsplat")
     means, quats, scales, opac, colors = random_scene(2000, channels=3, dtype=torch.float32, seed=7, spread=0.3,
                                                       scale=(0.005, 0.03))
     dev = torch.device("cuda")
     means, quats, scales, opac, colors = (x.to(dev) for x in (means, quats, scales, opac, colors))
     cams = rig(3, 96, dtype=torch.float32).to(device=dev)
-    ours = GaussianRenderer(backend="torch", alpha_max=0.999)(means, quats, scales, opac, colors, cams)
-    theirs = GaussianRenderer(backend="gsplat")(means, quats, scales, opac, colors, cams)
+    ours = GaussianRenderer(backend="torch", alpha_max=0.999, antialiased=antialiased)(means, quats, scales, opac,
+                                                                                     colors, cams)
+    theirs = GaussianRenderer(backend="gsplat", antialiased=antialiased)(means, quats, scales, opac, colors, cams)
     assert ours["alpha"].max() > 0.9
     # gsplat's support is its axis-aligned 3.33σ box, ours the 3σ major-axis square: compare
     # with a tolerance that covers those faint tails.

@@ -65,6 +65,11 @@ class AGAMAvatar(nn.Module):
             texture, a name of :data:`~moremouse.body.texture.MAMMAL_UV_TEXTURES` (``real``) or an image
             path (read by :func:`~moremouse.body.texture.load_uv_texture`), false/null = init_color grey.
         background: RGB behind the avatar; splatter: splatter registry config.
+        init_size: the length ``init_scale`` multiplies: ``texel`` (the mm one texel spans on its face) or
+            ``knn`` (the mean rest-pose distance to the 3 nearest other Gaussians, as 3DGS initialises its
+            scales: adapts to uneven UV charts and to the per-face extras; ours).
+        supersample: render at this many times the camera resolution per axis and average each
+            s×s block (a box-filter antialias; ours, 1 = off).
     """
 
     def __init__(self, body: Any, uv_resolution: int = 128, networks: Optional[Dict[str, Sequence[str]]] = None,
@@ -72,7 +77,8 @@ class AGAMAvatar(nn.Module):
                  pose_code: bool = False, embedding: bool = True, texel_bias: bool = True, bias_gain: float = 1.0,
                  offset_scale_mm: float = 1.0, init_opacity: float = 0.9, init_scale: float = 1.0,
                  init_thickness: float = 0.2, init_color: float = 0.5, init_texture: Any = False,
-                 background: Sequence[float] = (0.86, 0.86, 0.87), splatter: Optional[Any] = None) -> None:
+                 background: Sequence[float] = (0.86, 0.86, 0.87), splatter: Optional[Any] = None,
+                 init_size: str = "texel", supersample: int = 1) -> None:
         super().__init__()
         self.body_cfg = plain_dict(body)
         self.body = build_from_cfg("body", self.body_cfg)
@@ -104,13 +110,19 @@ class AGAMAvatar(nn.Module):
         self.opacity_logit0 = _logit(init_opacity)
         # surfels (ours): in-plane size init_scale texels, normal axis init_thickness of that, +z along the
         # rest face normal (composed under the LBS rotation)
-        size = self.uv_texel_mm.clamp_min(1e-4)[:, None] * float(init_scale)
+        if init_size not in ("texel", "knn"):
+            raise ConfigError(f"avatar.init_size must be 'texel' or 'knn', got {init_size!r}")
+        base = self.uv_texel_mm if init_size == "texel" else knn_spacing(self.uv_mu0)
+        size = base.clamp_min(1e-4)[:, None] * float(init_scale)
         self.register_buffer("log_scale0", (size * torch.tensor([1.0, 1.0, float(init_thickness)])).log(),
                              persistent=False)
         self.register_buffer("quat_rest", self._rest_normal_quats(), persistent=False)
         self.register_buffer("color_logit0", self._initial_colors(init_texture, init_color), persistent=False)
         self.background = [float(x) for x in background]
         self.splatter = build_from_cfg("splatter", plain_dict(splatter) or {"name": "gaussians"})
+        if int(supersample) < 1:
+            raise ConfigError(f"avatar.supersample must be an integer >= 1, got {supersample}")
+        self.supersample = int(supersample)
 
     def _rest_normal_quats(self) -> Tensor:
         """(N,4) wxyz rotations taking +z onto each Gaussian's rest face normal."""
@@ -222,8 +234,16 @@ class AGAMAvatar(nn.Module):
         E = gauss["embedding"].shape[-1]
         colors = torch.cat([gauss["colors"][index], gauss["embedding"][index]], -1)
         bg = torch.tensor(self.background + [0.0] * E, dtype=colors.dtype, device=colors.device)
+        k = self.supersample
+        cams = cameras.to(colors.device)
         out = self.splatter(gauss["means"][index], gauss["quats"][index], gauss["scales"][index],
-                            gauss["opacities"][index], colors, cameras.to(colors.device), backgrounds=bg)
+                            gauss["opacities"][index], colors,
+                            cams if k == 1 else cams.resized(cams.width * k, cams.height * k), backgrounds=bg)
+        if k > 1:  # box filter: every output pixel is the mean of its k×k samples
+            pool = lambda x: F.avg_pool2d(x.permute(0, 3, 1, 2), k).permute(0, 2, 3, 1)  # noqa: E731
+            alpha = pool(out["alpha"])
+            out = {"colors": pool(out["colors"]), "alpha": alpha,
+                   "depth": pool(out["depth"] * out["alpha"]) / alpha.clamp_min(1e-10)}
         res = {"rgb": out["colors"][..., :3], "mask": out["alpha"], "depth": out["depth"]}
         if E:
             res["embedding"] = out["colors"][..., 3:]
@@ -242,6 +262,18 @@ class AGAMAvatar(nn.Module):
         return {k: torch.cat([v[k] for v in views]) for k in views[0]}
 
 
+def knn_spacing(points: Tensor, k: int = 3) -> Tensor:
+    """(N,3) -> (N,) mean distance of each point to its ``k`` nearest other points (0 for N <= 1)."""
+    from scipy.spatial import cKDTree
+
+    n = points.shape[0]
+    if n <= 1:
+        return points.new_zeros(n)
+    p = points.detach().double().cpu().numpy()
+    d, _ = cKDTree(p).query(p, k=min(k, n - 1) + 1)  # the first neighbour is the point itself
+    return torch.from_numpy(d[:, 1:].mean(1)).to(points.dtype)
+
+
 def build_avatar(cfg: Any, body: Any) -> AGAMAvatar:
     """``avatar`` config node (options of :class:`AGAMAvatar` except ``body``) + the body config."""
     opts = {k: v for k, v in plain_dict(cfg).items() if k != "loss"}
@@ -251,4 +283,4 @@ def build_avatar(cfg: Any, body: Any) -> AGAMAvatar:
     return AGAMAvatar(body=body, **opts)
 
 
-__all__ = ["AGAMAvatar", "DEFAULT_NETWORKS", "MAP_CHANNELS", "build_avatar"]
+__all__ = ["AGAMAvatar", "DEFAULT_NETWORKS", "MAP_CHANNELS", "build_avatar", "knn_spacing"]

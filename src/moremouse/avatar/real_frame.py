@@ -6,8 +6,10 @@ the project's mesh renderer in the held-out camera. Both the avatar and the refe
 :mod:`moremouse.avatar.evaluate` (PSNR / SSIM on the ground-truth mask's bounding box, IoU of the
 rendered opacity > 0.5) against the real image with its background removed (black).
 
-Caveat (the data, not the code): the capture's masks are the same fit mesh projected through the
-calibration, so the reference's IoU is about 1 by construction; its PSNR / SSIM are the real test.
+Caveats (the data, not the code): the capture's masks are the same fit mesh projected through the
+calibration, so the reference's IoU is about 1 by construction; and the real UV texture was baked by
+its authors from real frames, presumably including the held-out view. :func:`bake_texture` makes the
+leak-free reference: the same mesh with a texture baked here from the training views only.
 """
 
 from __future__ import annotations
@@ -31,23 +33,75 @@ def masked_ground_truth(seq: CaptureSequence, cam_ids: Sequence[int], frame: int
     return imgs * masks + bg * (1 - masks), masks
 
 
-@torch.no_grad()
-def render_textured_mesh(cameras, assets_root=None, texture: str = "real",
-                         background: Sequence[float] = (0.0, 0.0, 0.0)) -> Dict[str, Tensor]:
-    """The frame-0 MAMMAL fit mesh with ``texture`` (a :data:`MAMMAL_UV_TEXTURES` name or a path),
-    rendered in ``cameras``. Returns rgb (V,H,W,3) over ``background`` and mask (V,H,W,1) (soft alpha)."""
-    from ..body.texture import load_uv_texture
+def fit_mesh(assets_root=None) -> Dict[str, Tensor]:
+    """The frame-0 MAMMAL fit as tensors: vertices (DANNCE world mm), faces, uvs, uv_faces."""
     from ..capture.real import load_frame0_fit
-    from ..registry import build
 
     mesh = load_frame0_fit(assets_root)
     if "uvs" not in mesh or "uv_faces" not in mesh:
         raise ValueError("the MAMMAL fit OBJ has no UVs: cannot texture it")
-    tex = torch.from_numpy(load_uv_texture(texture)).float()
+    return {"vertices": torch.from_numpy(mesh["vertices"]).float(), "faces": torch.from_numpy(mesh["faces"]).long(),
+            "uvs": torch.from_numpy(mesh["uvs"]).float(), "uv_faces": torch.from_numpy(mesh["uv_faces"]).long()}
+
+
+@torch.no_grad()
+def bake_texture(mesh: Dict[str, Tensor], cameras, images: Tensor, masks: Tensor, size: int = 512,
+                 depth_tol_mm: float = 1.0) -> Tensor:
+    """A UV texture (size,size,3), v up, baked from views: each texel's surface point is projected into
+    every view where it is in front (its depth within ``depth_tol_mm`` of the mesh's depth there) and
+    inside the mask, and takes the mean colour weighted by the cosine between its normal and the view
+    ray. Texels no view sees take the mean of the seen ones.
+
+    Args:
+        mesh: vertices (V,3) (world mm, as the cameras), faces (F,3), uvs (T,2), uv_faces (F,3).
+        cameras: the V views; images (V,H,W,3), masks (V,H,W,1) at the cameras' size.
+    """
+    import torch.nn.functional as F
+
+    from ..registry import build
+    from ..render.mesh import vertex_normals
+    from .uv_layout import build_uv_layout
+
+    verts, faces = mesh["vertices"], mesh["faces"]
+    lay = build_uv_layout(verts, faces, mesh["uvs"], mesh["uv_faces"], torch.ones(len(verts), 1), size)
+    pts = lay.mu0[~lay.fallback]
+    vn = vertex_normals(verts[None], faces)[0]
+    nrm = F.normalize(torch.einsum("nk,nkc->nc", lay.bary[~lay.fallback], vn[lay.vert_idx[~lay.fallback]]), dim=-1)
+    depth = build("renderer", "mesh", soft_silhouette=False)(verts, faces, cameras)["depth"]  # (V,H,W,1)
+    acc, wsum = pts.new_zeros(len(pts), 3), pts.new_zeros(len(pts), 1)
+    H, W = images.shape[1:3]
+    uv, z = cameras.project(pts)
+    for v in range(len(cameras)):
+        grid = torch.stack([uv[v, :, 0] / W * 2 - 1, uv[v, :, 1] / H * 2 - 1], -1)[None, None]
+        look = lambda img: F.grid_sample(img.permute(2, 0, 1)[None].float(), grid, mode="bilinear",  # noqa: E731
+                                         align_corners=False)[0, :, 0].t()
+        d_ref, col, m = look(depth[v])[:, 0], look(images[v]), look(masks[v])[:, 0]
+        ray = F.normalize(cameras.centers[v][None] - pts, dim=-1)
+        cos = (nrm * ray).sum(-1)
+        w = ((d_ref > 0) & ((z[v] - d_ref).abs() < depth_tol_mm) & (m > 0.5) & (cos > 0)).float() * cos.clamp_min(0)
+        acc += w[:, None] * col
+        wsum += w[:, None]
+    seen = wsum[:, 0] > 0
+    mean = acc[seen].sum(0) / wsum[seen].sum().clamp_min(1e-8) if bool(seen.any()) else pts.new_full((3,), 0.5)
+    colors = torch.where(seen[:, None], acc / wsum.clamp_min(1e-8), mean)
+    tex = mean.expand(size * size, 3).clone()
+    tex[lay.pixel[~lay.fallback]] = colors
+    return tex.reshape(size, size, 3).clamp(0, 1)
+
+
+@torch.no_grad()
+def render_textured_mesh(cameras, assets_root=None, texture="real",
+                         background: Sequence[float] = (0.0, 0.0, 0.0)) -> Dict[str, Tensor]:
+    """The frame-0 MAMMAL fit mesh with ``texture`` (a :data:`MAMMAL_UV_TEXTURES` name, a path, or an
+    (H,W,3) tensor, v up), rendered in ``cameras``. Returns rgb (V,H,W,3) over ``background`` and mask
+    (V,H,W,1) (soft alpha)."""
+    from ..body.texture import load_uv_texture
+    from ..registry import build
+
+    mesh = fit_mesh(assets_root)
+    tex = texture.float() if torch.is_tensor(texture) else torch.from_numpy(load_uv_texture(texture)).float()
     renderer = build("renderer", "mesh", soft_silhouette=True, background=tuple(background))
-    out = renderer(torch.from_numpy(mesh["vertices"]).float(), torch.from_numpy(mesh["faces"]).long(), cameras,
-                   uvs=torch.from_numpy(mesh["uvs"]).float(), uv_faces=torch.from_numpy(mesh["uv_faces"]).long(),
-                   texture=tex)
+    out = renderer(mesh["vertices"], mesh["faces"], cameras, uvs=mesh["uvs"], uv_faces=mesh["uv_faces"], texture=tex)
     return {"rgb": out["rgb"].clamp(0, 1), "mask": out["alpha"]}
 
 
@@ -72,5 +126,5 @@ def comparison_picture(rows: List[Sequence[Tensor]], path: Path) -> None:
     save_png(Path(path), tile_grid([list(r) for r in rows]))
 
 
-__all__ = ["comparison_picture", "masked_ground_truth", "render_avatar_views", "render_textured_mesh",
+__all__ = ["bake_texture", "comparison_picture", "fit_mesh", "masked_ground_truth", "render_avatar_views", "render_textured_mesh",
            "score_holdout"]

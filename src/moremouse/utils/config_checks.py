@@ -234,7 +234,8 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
 # module (tests/test_avatar.py keeps them equal)
 SCHEMAS["avatar"] = ("uv_resolution", "networks", "base_channels", "depth", "style_dim", "max_channels", "pose_code",
                      "embedding", "texel_bias", "bias_gain", "offset_scale_mm", "init_opacity", "init_scale",
-                     "init_thickness", "init_color", "init_texture", "background", "splatter", "loss")
+                     "init_thickness", "init_color", "init_texture", "background", "splatter", "init_size",
+                     "supersample", "loss")
 SCHEMAS["avatar.loss"] = ("l1", "ssim", "lpips", "tv", "offset", "mask", "lpips_trunk")
 SCHEMAS["avatar_data"] = ("root", "synthetic", "frame_range", "num_frames", "holdout_frames", "holdout_cameras",
                           "views_per_step", "val_frames", "eval_frames", "lpips_trunk", "num_workers", "seed")

@@ -23,10 +23,13 @@ init_thickness: 0.2         # ours: initial size along the rest face normal, rel
 init_color: 0.5
 init_texture: false
 background: [0.0, 0.0, 0.0] # real frames: background removed with the masks
+init_size: texel             # ours: what init_scale multiplies: texel (mm a texel spans) or knn (mean distance to 3 nearest Gaussians)
+supersample: 1              # ours: render at s x the camera resolution and average s x s blocks (box-filter antialias)
 splatter:
   name: gaussians
   backend: auto
   eps2d: 0.01                 # ours: small low-pass dilation (silhouettes stay tight)
+  antialiased: false          # ours: gsplat's "antialiased" mode (opacity x sqrt(det Σ2d / det(Σ2d + eps2d·I)))
 loss:
   l1: 1.0                   # paper
   ssim: 0.2                 # paper

@@ -19,10 +19,13 @@ init_thickness: 0.2         # ours: initial size along the rest face normal, rel
 init_color: 0.5             # ours: initial grey, used unless init_texture
 init_texture: false         # start the colours from the body's UV texture (the synthetic capture's own texture: off here)
 background: [0.86, 0.86, 0.87]   # RGB behind the avatar; the synthetic capture's background
+init_size: texel             # ours: what init_scale multiplies: texel (mm a texel spans) or knn (mean distance to 3 nearest Gaussians)
+supersample: 1              # ours: render at s x the camera resolution and average s x s blocks (box-filter antialias)
 splatter:                   # registry kind splatter (torch on CPU, gsplat on CUDA when installed)
   name: gaussians
   backend: auto
   eps2d: 0.01                 # ours (as the mesh splat renderer): the splatter default 0.3 px² grows silhouettes by ~1 px
+  antialiased: false          # ours: gsplat's "antialiased" mode (opacity x sqrt(det Σ2d / det(Σ2d + eps2d·I)))
 loss:                       # moremouse.avatar.loss.AvatarLoss weights
   l1: 1.0                   # paper
   ssim: 0.2                 # paper λ_SSIM

@@ -8,6 +8,10 @@ defaults:
   - /avatar: tiny
   - override /stage2: none       # one training stage (no DMTet)
 experiment_name: agam
+avatar:
+  supersample: 2                 # ours: box-filter antialias (splats are sub-pixel; edges dominate the error)
+  init_scale: 0.75               # ours: wider surfels (fewer holes at grazing angles)
+  init_thickness: 0.5            # ours: thicker surfels (rims seen edge-on stay covered)
 system: agam
 body:
   name: procedural
@@ -18,7 +22,7 @@ avatar_data:
     num_frames: 80
     fps: 10                      # ours: 8 s of the synthetic behaviours (100 fps would give 0.8 s of little motion)
     seed: 0
-    image_size: 192              # longer image side (px) of the DANNCE-like 1152x1024 rig
+    image_size: 384              # longer image side (px) of the DANNCE-like 1152x1024 rig (1/3 of it; ours)
     calibration: null            # null = built-in dannce_like rig
     calibration_size: null
     keep_distortion: true
@@ -37,9 +41,9 @@ avatar_data:
   num_frames: null               # frames uniformly spaced in that range (null: all)
   holdout_frames: 0.2            # the last 20 % of the used frames are scored, never trained on (unseen poses)
   holdout_cameras: [5]           # camera names or indices scored, never trained on
-  views_per_step: 2              # ours: training cameras rendered per step (drawn at random)
+  views_per_step: 1              # ours: training cameras rendered per step (drawn at random)
   val_frames: 2                  # held-out (and as many training) frames scored at each validation
-  eval_frames: null              # frames of each kind in the final evaluation (null: all held-out frames)
+  eval_frames: 16                # frames of each kind in the final evaluation (16 = every held-out frame; 16 of the 64 training frames in camera 5)
   lpips_trunk: null              # AlexNet trunk for the evaluation's LPIPS (absent: reported as unavailable)
   num_workers: 0
   seed: 0
@@ -51,8 +55,8 @@ optim:
   total_steps: null
   min_lr_ratio: 0.1
 trainer:
-  max_steps: 200                 # ours: ~10 min on 2 shared CPU cores (2-3 s a step)
-  val_check_interval: 100
+  max_steps: 350                 # ours: ~1.2 s a step on one core of this CPU
+  val_check_interval: 175
   log_every_n_steps: 10
 checkpoint:
-  every_n_steps: 100
+  every_n_steps: 175

@@ -17,6 +17,12 @@ body:
 avatar:
   init_texture: real             # colour maps start from the real UV texture at each Gaussian's UV
   background: [0.0, 0.0, 0.0]    # real frames: background removed with the masks (black behind both)
+  init_size: knn                 # ours: surfel size from the 3-nearest-neighbour spacing (MAMMAL's atlas is uneven)
+  init_scale: 0.5                # ours: half that spacing
+  init_thickness: 0.2            # ours
+  supersample: 2                 # ours: box-filter antialias
+  loss:
+    mask: 1.0                    # ours (non-paper): dark fur on a black background leaves the opacity unconstrained by RGB
 avatar_data:
   root: ${paths.data_dir}/capture-real-frame0-160x142   # 1/4 of the 640x569 tiles (ours: CPU time)
   synthetic: null
@@ -31,17 +37,17 @@ avatar_data:
   num_workers: 0
   seed: 0
 optim:
-  lr: 5.0e-3                     # ours (as experiment=agam)
+  lr: 2.0e-3                     # ours: lower than experiment=agam (one frame of 5 views overfits)
   weight_decay: 0.0
   betas: [0.9, 0.99]
   warmup_steps: 10
   total_steps: null
   min_lr_ratio: 0.1
 trainer:
-  max_steps: 100                 # ours: ~3.3 s a step (28869 Gaussians, 2 views of 160x142) on this shared CPU
-  val_check_interval: 100
+  max_steps: 150                 # ours: ~3 s a step (28869 Gaussians, 2 views of 160x142) on one core of this CPU
+  val_check_interval: 150
   num_sanity_val_steps: 0
   log_every_n_steps: 10
 checkpoint:
-  every_n_steps: 100
+  every_n_steps: 150
 eval_baselines: []

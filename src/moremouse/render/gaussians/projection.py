@@ -25,7 +25,9 @@ class Projected:
     """Per-camera projected Gaussians (B cameras, N Gaussians).
 
     means2d: (B,N,2) pixel coordinates; conics: (B,N,3) (a, b, c) of Σ2d⁻¹; depths: (B,N) camera z;
-    radii: (B,N) integer pixel radius, 0 = culled (not differentiable); cov2d: (B,N,2,2) dilated.
+    radii: (B,N) integer pixel radius, 0 = culled (not differentiable); cov2d: (B,N,2,2) dilated;
+    compensation: (B,N) sqrt(det Σ2d / det(Σ2d + eps2d·I)), the opacity factor of gsplat's
+    "antialiased" mode (Mip-Splatting's 2D filter: dilation keeps each splat's total weight).
     """
 
     means2d: Tensor
@@ -33,6 +35,7 @@ class Projected:
     depths: Tensor
     radii: Tensor
     cov2d: Tensor
+    compensation: Tensor
 
     @property
     def visible(self) -> Tensor:
@@ -86,9 +89,11 @@ def project_gaussians(means: Tensor, covars: Tensor, viewmats: Tensor, Ks: Tenso
     ty = zs * torch.minimum(torch.maximum(mc[..., 1] / zs, -lim_yn), lim_yp)
     O = torch.zeros_like(zs)
     J = torch.stack([fx / zs, O, -fx * tx / zs ** 2, O, fy / zs, -fy * ty / zs ** 2], -1).reshape(zs.shape + (2, 3))
-    cov2d = J @ cc @ J.transpose(-1, -2) + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
+    cov_raw = J @ cc @ J.transpose(-1, -2)
+    cov2d = cov_raw + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
     a, b, c = cov2d[..., 0, 0], 0.5 * (cov2d[..., 0, 1] + cov2d[..., 1, 0]), cov2d[..., 1, 1]
     det = a * c - b * b
+    det_raw = cov_raw[..., 0, 0] * cov_raw[..., 1, 1] - 0.25 * (cov_raw[..., 0, 1] + cov_raw[..., 1, 0]) ** 2
     ok = in_depth & (det > 0)
     det_s = torch.where(ok, det, torch.ones_like(det))
     conics = torch.stack([c / det_s, -b / det_s, a / det_s], -1)
@@ -100,4 +105,5 @@ def project_gaussians(means: Tensor, covars: Tensor, viewmats: Tensor, Ks: Tenso
         inside = ((uv[..., 0] + radii > 0) & (uv[..., 0] - radii < width)
                   & (uv[..., 1] + radii > 0) & (uv[..., 1] - radii < height))
         radii = torch.where(ok & inside & torch.isfinite(radii), radii, torch.zeros_like(radii)).long()
-    return Projected(uv, conics, z, radii, cov2d)
+    comp = (det_raw / det_s).clamp(1e-8, 1.0).sqrt() * ok.to(det.dtype)
+    return Projected(uv, conics, z, radii, cov2d, comp)

@@ -36,12 +36,14 @@ def composite_background(colors: Tensor, alpha: Tensor, backgrounds: Optional[Te
 def rasterize_torch(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, colors: Tensor,
                     viewmats: Tensor, Ks: Tensor, width: int, height: int, near: float = 0.01, far: float = 1e10,
                     backgrounds: Optional[Tensor] = None, tile_size: int = 16, alpha_max: float = 0.99,
-                    eps2d: float = EPS2D, max_entries: int = 1 << 22) -> Dict[str, Tensor]:
+                    eps2d: float = EPS2D, max_entries: int = 1 << 22, antialiased: bool = False) -> Dict[str, Tensor]:
     """Render N Gaussians into B cameras.
 
     Args:
         means (N,3), quats (N,4) wxyz, scales (N,3), opacities (N,), colors (N,C);
         viewmats (B,4,4) world-to-camera, Ks (B,3,3).
+        antialiased: scale each splat's opacity by its :attr:`Projected.compensation` (gsplat's
+            ``rasterize_mode="antialiased"``).
     Returns:
         dict with ``colors`` (B,H,W,C), ``alpha`` (B,H,W,1), ``depth`` (B,H,W,1) expected depth
         Σwz / Σw (0 where nothing is hit), ``radii`` (B,N), ``means2d`` (B,N,2), ``num_intersections``.
@@ -55,12 +57,13 @@ def rasterize_torch(means: Tensor, quats: Tensor, scales: Tensor, opacities: Ten
     c_flat = proj.conics.reshape(B * N, 3)
     d_flat = proj.depths.reshape(B * N, 1)
     r_flat = proj.radii.reshape(B * N).to(means.dtype)
+    o_flat = (opacities * proj.compensation if antialiased else opacities.expand(B, N)).reshape(B * N)
     tiles, pieces = [], []
     for ch in bins.chunks:
         g = ch.gauss
         feats = torch.cat([colors[g % N], d_flat[g]], -1)  # (T,K,C+1): colour + depth channel
         xs, ys = _tile_grid(ch.tiles, bins.tiles_x, per_image, tile_size, means.dtype)
-        out, acc = composite_tiles(xs, ys, m_flat[g], c_flat[g], opacities[g % N], feats, r_flat[g],
+        out, acc = composite_tiles(xs, ys, m_flat[g], c_flat[g], o_flat[g], feats, r_flat[g],
                                    ch.pad, alpha_max)
         tiles.append(ch.tiles)
         pieces.append(torch.cat([out, acc[..., None]], -1))

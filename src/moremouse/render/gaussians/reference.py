@@ -19,7 +19,7 @@ from .rasterize import composite_background
 def rasterize_bruteforce(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, colors: Tensor,
                          viewmats: Tensor, Ks: Tensor, width: int, height: int, near: float = 0.01,
                          far: float = 1e10, backgrounds: Optional[Tensor] = None, alpha_max: float = 0.99,
-                         eps2d: float = EPS2D) -> Dict[str, Tensor]:
+                         eps2d: float = EPS2D, antialiased: bool = False) -> Dict[str, Tensor]:
     """Same signature and outputs (colors, alpha, depth) as :func:`rasterize_torch`."""
     proj = project_gaussians(means, covariance_3d(quats, scales), viewmats, Ks, width, height, near, far, eps2d)
     ys, xs = torch.meshgrid(torch.arange(height, dtype=means.dtype) + 0.5,
@@ -33,7 +33,8 @@ def rasterize_bruteforce(means: Tensor, quats: Tensor, scales: Tensor, opacities
         m, con, r = proj.means2d[b, order], proj.conics[b, order], proj.radii[b, order].to(means.dtype)
         d = pix[:, None, :] - m[None]  # (P,N,2)
         power = 0.5 * (con[:, 0] * d[..., 0] ** 2 + con[:, 2] * d[..., 1] ** 2) + con[:, 1] * d[..., 0] * d[..., 1]
-        alpha = (opacities[order] * torch.exp(-power)).clamp_max(alpha_max)
+        op = opacities[order] * proj.compensation[b, order] if antialiased else opacities[order]
+        alpha = (op * torch.exp(-power)).clamp_max(alpha_max)
         keep = (alpha >= ALPHA_MIN) & (d[..., 0].abs() <= r) & (d[..., 1].abs() <= r)
         alpha = torch.where(keep, alpha, torch.zeros_like(alpha))
         one = torch.ones_like(alpha[:, :1])

@@ -50,18 +50,21 @@ class GaussianRenderer(nn.Module):
         alpha_max: per-splat alpha clamp (torch backend; gsplat uses 0.999).
         eps2d: low-pass dilation added to the 2D covariance diagonal.
         max_entries: pixels × list slots per compositing chunk (torch backend memory bound).
+        antialiased: gsplat's "antialiased" rasterize mode (Mip-Splatting's 2D filter): each splat's
+            opacity is scaled by sqrt(det Σ2d / det(Σ2d + eps2d·I)), so the dilation smooths sub-pixel
+            splats without growing their weight (no silhouette growth); false: classic 3DGS.
         background: default background colour (C,) or None.
     """
 
     def __init__(self, backend: str = "auto", tile_size: int = 16, alpha_max: float = 0.99, eps2d: float = EPS2D,
-                 max_entries: int = 1 << 22, background: Optional[list] = None) -> None:
+                 max_entries: int = 1 << 22, background: Optional[list] = None, antialiased: bool = False) -> None:
         super().__init__()
         if backend not in BACKENDS:
             raise ConfigError(f"unknown Gaussian backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if tile_size < 1 or not 0 < alpha_max < 1:
             raise ConfigError(f"need tile_size >= 1 and 0 < alpha_max < 1, got {tile_size}, {alpha_max}")
         self.backend, self.tile_size, self.alpha_max = backend, int(tile_size), float(alpha_max)
-        self.eps2d, self.max_entries = float(eps2d), int(max_entries)
+        self.eps2d, self.max_entries, self.antialiased = float(eps2d), int(max_entries), bool(antialiased)
         self.background = None if background is None else torch.as_tensor(background, dtype=torch.float32)
 
     def forward(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, colors: Tensor,
@@ -99,4 +102,4 @@ class GaussianRenderer(nn.Module):
         return fn(means, quats, scales, opacities, colors, viewmats, Ks, int(width), int(height),
                   near=0.01 if near is None else float(near), far=1e10 if far is None else float(far),
                   backgrounds=backgrounds, tile_size=self.tile_size, alpha_max=self.alpha_max, eps2d=self.eps2d,
-                  max_entries=self.max_entries)
+                  max_entries=self.max_entries, antialiased=self.antialiased)
