@@ -44,7 +44,7 @@ optim:
   total_steps: null
   min_lr_ratio: 0.1
 trainer:
-  max_steps: 150                 # ours: ~3 s a step (28869 Gaussians, 2 views of 160x142) on one core of this CPU
+  max_steps: 150                 # ours: ~3.5 s a step (28869 Gaussians, 2 views of 160x142, 2x supersampled) on one core of this CPU
   val_check_interval: 150
   num_sanity_val_steps: 0
   log_every_n_steps: 10
