@@ -51,8 +51,9 @@ def baked_reference(seq, k: int) -> dict:
 
     train = [i for i in range(len(seq.cameras)) if i != k]
     gt, mask = masked_ground_truth(seq, train)
-    tex = bake_texture(fit_mesh(), seq.cameras[train], gt, mask)
-    return render_textured_mesh(seq.cameras[[k]], texture=tex)
+    mesh = fit_mesh()
+    tex = bake_texture(mesh, seq.cameras[train], gt, mask)
+    return render_textured_mesh(seq.cameras[[k]], texture=tex, mesh=mesh)
 
 
 def score_run(out: Path, k: int, seq, mesh_all) -> dict:

@@ -61,17 +61,15 @@ def avatar_cfg(quick: bool) -> dict:
 def training_step(quick: bool, steps: int) -> dict:
     """Median AGAM step time (s) and peak RSS growth (MB) of the embedded default avatar."""
     from moremouse.avatar import AvatarLoss, build_avatar
-    from moremouse.cameras import dannce_like_rig
+    from moremouse.capture.synth import capture_cameras
     from moremouse.registry import build
 
     cfg = avatar_cfg(quick)
     torch.manual_seed(0)
     avatar = build_avatar(cfg, BODY)
     crit = AvatarLoss(**{k: v for k, v in cfg["loss"].items()})
-    rig = dannce_like_rig()
     side = int(experiment_node("avatar_data")["synthetic"]["image_size"]) if not quick else 96
-    size = (side, round(rig.height * side / rig.width))  # as the synthetic capture (longer side = image_size)
-    cams = rig.resized(*size)[:2]
+    cams = capture_cameras(image_size=side)[:2]  # the synthetic capture's rig and size
     pose = avatar.body.rest_params(1)
     pose.translation = torch.tensor([[0.0, 0.0, 30.0]])
     with torch.no_grad():  # ground truth: the textured mesh in the same views, over the avatar's background
@@ -98,7 +96,7 @@ def training_step(quick: bool, steps: int) -> dict:
     return {"avatar": f"tiny (U={cfg['uv_resolution']}, supersample {cfg.get('supersample', 1)})",
             "gaussians": avatar.num_gaussians,
             "parameters": sum(p.numel() for p in avatar.parameters()), "views_per_step": 2,
-            "image": [size[1], size[0]], "mask_fraction": round(float((target["mask"] > 0.5).float().mean()), 4),
+            "image": [cams.height, cams.width], "mask_fraction": round(float((target["mask"] > 0.5).float().mean()), 4),
             "steps": steps, "step_s_median": round(statistics.median(times), 4),
             "step_s_min": round(min(times), 4), "peak_rss_growth_mb": round(rss_mb() - rss0, 1),
             "peak_rss_mb": round(rss_mb(), 1)}

@@ -68,19 +68,15 @@ def bake_texture(mesh: Dict[str, Tensor], cameras, images: Tensor, masks: Tensor
     vn = vertex_normals(verts[None], faces)[0]
     nrm = F.normalize(torch.einsum("nk,nkc->nc", lay.bary[~lay.fallback], vn[lay.vert_idx[~lay.fallback]]), dim=-1)
     depth = build("renderer", "mesh", soft_silhouette=False)(verts, faces, cameras)["depth"]  # (V,H,W,1)
-    acc, wsum = pts.new_zeros(len(pts), 3), pts.new_zeros(len(pts), 1)
     H, W = images.shape[1:3]
-    uv, z = cameras.project(pts)
-    for v in range(len(cameras)):
-        grid = torch.stack([uv[v, :, 0] / W * 2 - 1, uv[v, :, 1] / H * 2 - 1], -1)[None, None]
-        look = lambda img: F.grid_sample(img.permute(2, 0, 1)[None].float(), grid, mode="bilinear",  # noqa: E731
-                                         align_corners=False)[0, :, 0].t()
-        d_ref, col, m = look(depth[v])[:, 0], look(images[v]), look(masks[v])[:, 0]
-        ray = F.normalize(cameras.centers[v][None] - pts, dim=-1)
-        cos = (nrm * ray).sum(-1)
-        w = ((d_ref > 0) & ((z[v] - d_ref).abs() < depth_tol_mm) & (m > 0.5) & (cos > 0)).float() * cos.clamp_min(0)
-        acc += w[:, None] * col
-        wsum += w[:, None]
+    uv, z = cameras.project(pts)  # (V,N,2), (V,N)
+    grid = torch.stack([uv[..., 0] / W * 2 - 1, uv[..., 1] / H * 2 - 1], -1)[:, :, None]  # (V,N,1,2)
+    planes = torch.cat([images.float(), masks.float(), depth.float()], -1).permute(0, 3, 1, 2)  # (V,5,H,W)
+    look = F.grid_sample(planes, grid, mode="bilinear", align_corners=False)[..., 0].transpose(1, 2)  # (V,N,5)
+    col, m, d_ref = look[..., :3], look[..., 3], look[..., 4]
+    cos = (nrm[None] * F.normalize(cameras.centers[:, None] - pts[None], dim=-1)).sum(-1)  # (V,N)
+    w = ((d_ref > 0) & ((z - d_ref).abs() < depth_tol_mm) & (m > 0.5) & (cos > 0)).float() * cos.clamp_min(0)
+    acc, wsum = (w[..., None] * col).sum(0), w.sum(0)[:, None]
     seen = wsum[:, 0] > 0
     mean = acc[seen].sum(0) / wsum[seen].sum().clamp_min(1e-8) if bool(seen.any()) else pts.new_full((3,), 0.5)
     colors = torch.where(seen[:, None], acc / wsum.clamp_min(1e-8), mean)
@@ -91,14 +87,15 @@ def bake_texture(mesh: Dict[str, Tensor], cameras, images: Tensor, masks: Tensor
 
 @torch.no_grad()
 def render_textured_mesh(cameras, assets_root=None, texture="real",
-                         background: Sequence[float] = (0.0, 0.0, 0.0)) -> Dict[str, Tensor]:
-    """The frame-0 MAMMAL fit mesh with ``texture`` (a :data:`MAMMAL_UV_TEXTURES` name, a path, or an
-    (H,W,3) tensor, v up), rendered in ``cameras``. Returns rgb (V,H,W,3) over ``background`` and mask
-    (V,H,W,1) (soft alpha)."""
+                         background: Sequence[float] = (0.0, 0.0, 0.0),
+                         mesh: Optional[Dict[str, Tensor]] = None) -> Dict[str, Tensor]:
+    """The frame-0 MAMMAL fit mesh (``mesh``, as :func:`fit_mesh` returns it; None: read it) with
+    ``texture`` (a :data:`MAMMAL_UV_TEXTURES` name, a path, or an (H,W,3) tensor, v up), rendered in
+    ``cameras``. Returns rgb (V,H,W,3) over ``background`` and mask (V,H,W,1) (soft alpha)."""
     from ..body.texture import load_uv_texture
     from ..registry import build
 
-    mesh = fit_mesh(assets_root)
+    mesh = fit_mesh(assets_root) if mesh is None else mesh
     tex = texture.float() if torch.is_tensor(texture) else torch.from_numpy(load_uv_texture(texture)).float()
     renderer = build("renderer", "mesh", soft_silhouette=True, background=tuple(background))
     out = renderer(mesh["vertices"], mesh["faces"], cameras, uvs=mesh["uvs"], uv_faces=mesh["uv_faces"], texture=tex)
@@ -126,5 +123,5 @@ def comparison_picture(rows: List[Sequence[Tensor]], path: Path) -> None:
     save_png(Path(path), tile_grid([list(r) for r in rows]))
 
 
-__all__ = ["bake_texture", "comparison_picture", "fit_mesh", "masked_ground_truth", "render_avatar_views", "render_textured_mesh",
-           "score_holdout"]
+__all__ = ["bake_texture", "comparison_picture", "fit_mesh", "masked_ground_truth", "render_avatar_views",
+           "render_textured_mesh", "score_holdout"]
