@@ -15,7 +15,7 @@ avatar_data:
   synthetic: null
   frame_range: [0, 8000]         # paper: the first 8000 frames
   num_frames: 800                # paper: 800 frames sampled uniformly
-  holdout_frames: 0.0            # paper: all 800 frames and all 6 views train the avatar
+  holdout_frames: 0.0            # our reading of the paper (it names no held-out frame or view): all 800 frames and 6 views train
   holdout_cameras: []
   views_per_step: 6              # ours: every view of the frame per step
   val_frames: 2
