@@ -75,7 +75,8 @@ def test_train_and_eval_share_one_eval_group():
     assert set(t) == set(e) == set(SCHEMAS["eval"])
     assert {k: v for k, v in t.items() if k != "control_methods"} == {k: v for k, v in e.items()
                                                                      if k != "control_methods"}
-    assert t["control_methods"] == ["moremouse"] and e["control_methods"] is None  # each command's own choice
+    # each command's own choice: the final model and retrieval in moremouse-train, every image reader in moremouse-eval
+    assert t["control_methods"] == ["moremouse", "retrieval"] and e["control_methods"] is None
     from pathlib import Path
 
     import yaml

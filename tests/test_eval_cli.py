@@ -21,12 +21,15 @@ def test_eval_template_only(tmp_path, shared_cache):
                        capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = list(csv.DictReader(open(tmp_path / "ev" / "results.csv")))
-    assert [row["method"] for row in rows] == ["template", "mean_target", "silhouette_fit"]
+    assert [row["method"] for row in rows] == ["template", "mean_target", "retrieval", "retrieval_oracle",
+                                               "silhouette_fit"]
     for row in rows:
         assert float(row["psnr"]) > 10 and 0 < float(row["iou"]) <= 1
-    # input-blind references by design get no input controls; silhouette_fit reads its mask, so it does
+    # input-blind references by design (and the oracle) get no input controls; silhouette_fit and retrieval read
+    # their masks, so they do
     views = {row["method"] for row in csv.DictReader(open(tmp_path / "ev" / "per_view.csv"))}
-    assert views == {"template", "mean_target", "silhouette_fit", "silhouette_fit@blank", "silhouette_fit@shuffled"}
+    assert views == {"template", "mean_target", "retrieval_oracle", "silhouette_fit", "silhouette_fit@blank",
+                     "silhouette_fit@shuffled", "retrieval", "retrieval@blank", "retrieval@shuffled"}
     assert (tmp_path / "ev" / "results.png").is_file() and (tmp_path / "ev" / "results.md").is_file()
     tables = (tmp_path / "ev" / "tables.md").read_text()
     assert "## synthetic: measured here" in tables and "cited from the paper" in tables
@@ -38,7 +41,9 @@ def test_eval_template_only(tmp_path, shared_cache):
         assert not (tmp_path / "ev" / "real").exists()
         return
     real = list(csv.DictReader(open(tmp_path / "ev" / "real" / "results.csv")))
-    assert [row["method"] for row in real] == ["template", "mean_target", "silhouette_fit"]
+    # the oracle needs the synthetic set's ground truth: the real set runs without it (one warning)
+    assert [row["method"] for row in real] == ["template", "mean_target", "retrieval", "silhouette_fit"]
+    assert "real-data evaluation without retrieval_oracle" in r.stdout + r.stderr
     assert all(0 < float(row["iou"]) <= 1 for row in real)
     assert "## real: measured here" in tables and "Table A1" in tables
     assert (tmp_path / "ev" / "real" / "qualitative.png").is_file()

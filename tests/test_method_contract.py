@@ -56,6 +56,13 @@ def _mean_target():
     return MeanTargetBaseline(generation=tiny_generation(resolution=16), num_frames=2, scene_source=BallSource())
 
 
+def _retrieval():
+    from moremouse.baselines import RetrievalBaseline
+    from test_data_fakes import BallSource, tiny_generation
+
+    return RetrievalBaseline(generation=tiny_generation(resolution=16), scene_source=BallSource())
+
+
 def _tiny_net(**overrides):
     from omegaconf import OmegaConf
 
@@ -114,6 +121,7 @@ BUILTIN_METHOD_CASES: List[MethodCase] = [
     MethodCase("triplane_gs_tiny", lambda: _model_net("triplane_gs_tiny")),
     MethodCase("template", _template),
     MethodCase("mean_target", _mean_target),
+    MethodCase("retrieval", _retrieval),  # retrieval_oracle reads a dataset's truth: tests/test_retrieval.py
     MethodCase("moremouse", _moremouse, missing_weights=_moremouse_without_checkpoint),
     MethodCase("moremouse_input_view_frame", lambda: _moremouse(frame="input_view")),
     MethodCase("example_plugin_ellipsoid", _example_plugin),

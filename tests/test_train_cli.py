@@ -63,7 +63,7 @@ def test_outputs(smoke_run):
     results = json.loads((run / "eval" / "all_methods.json").read_text())
     # the results table holds every method with the numbers of all_methods.json (not only its labels)
     table = _md_rows(md, "| Method | PSNR")
-    assert list(table) == ["moremouse", "moremouse_nerf", "template", "mean_target"]
+    assert list(table) == ["moremouse", "moremouse_nerf", "template", "mean_target", "retrieval", "retrieval_oracle"]
     for method, cells in table.items():
         assert abs(_cell(cells[0]) - results[method]["psnr"]) < 1e-3 and 0 <= _cell(cells[3]) <= 1, (method, cells)
     # the model is also scored with a blank and a shuffled input; the flags are booleans
@@ -76,7 +76,11 @@ def test_outputs(smoke_run):
     assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
     views = {r["method"] for r in csv.DictReader(open(run / "eval" / "per_view.csv"))}
     assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_nerf",
-                     "template", "mean_target"}
+                     "template", "mean_target", "retrieval", "retrieval@blank", "retrieval@shuffled",
+                     "retrieval_oracle"}
+    # retrieval gets its controls too; it reads the mask only, which the blank control keeps
+    assert set(results["retrieval"]["input_controls"]) == {"blank", "shuffled"}
+    assert "ORACLE" in results["retrieval_oracle"]["label"] and "input_controls" not in results["retrieval_oracle"]
 
 
 def test_checkpoint_loads_weights_only(smoke_run):
@@ -157,7 +161,7 @@ def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
                        capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
-    assert set(rows) == {"moremouse", "template", "mean_target"}
+    assert set(rows) == {"moremouse", "template", "mean_target", "retrieval", "retrieval_oracle"}
     assert json.loads((out / "summary.json").read_text())["psnr"] == pytest.approx(float(rows["moremouse"]["psnr"]))
 
 

@@ -8,6 +8,7 @@ from typing import Dict, Optional
 from torch import Tensor
 
 from ..cameras import Cameras
+from ..errors import InputError
 
 
 class ReconstructionMethod(abc.ABC):
@@ -53,3 +54,21 @@ class ReconstructionMethod(abc.ABC):
             ``cameras.height``, ``cameras.width``; the inputs are not modified and the same inputs
             give the same outputs.
         """
+
+
+def input_view_mask(who: str, purpose: str, input_mask: Tensor, input_camera: Optional[Cameras]) -> Tensor:
+    """The (H,W) float CPU mask of a method that works in the input camera, after checking that the
+    camera is there, is one view and has the mask's size (one-line :class:`InputError` otherwise).
+
+    ``who``: the method's name; ``purpose``: what it needs the camera for (ends the error message)."""
+    if input_camera is None:
+        raise InputError(f"{who} needs input_camera (the input view's pose and preprocessed intrinsics A·K) to "
+                         f"{purpose}; got None")
+    m = input_mask[..., 0] if input_mask.dim() == 3 else input_mask
+    if m.dim() != 2 or len(input_camera) != 1:
+        raise InputError(f"{who}: input_mask must be (H,W,1) and input_camera one view; got mask "
+                         f"{tuple(input_mask.shape)}, {len(input_camera)} camera(s)")
+    if (input_camera.height, input_camera.width) != tuple(m.shape):
+        raise InputError(f"{who}: input_camera is {input_camera.width}x{input_camera.height} but the mask is "
+                         f"{m.shape[1]}x{m.shape[0]}; give the camera of the preprocessed input")
+    return m.detach().float().cpu()

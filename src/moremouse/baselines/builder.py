@@ -9,13 +9,18 @@ from ..errors import ConfigError
 from ..utils.config import plain_dict
 
 
-def scene_context(body: Any, pose_prior: Any, generation: Any) -> Dict[str, Any]:
-    """What the scene-rendering references (template, mean_target) take from the dataset's config:
-    ``body``, ``pose_prior``, ``generation`` and, from it, the scene ``source`` and ``renderer``."""
+def scene_context(body: Any, pose_prior: Any, generation: Any, data_root: Any = None) -> Dict[str, Any]:
+    """What the scene-rendering references (template, mean_target, retrieval) take from the dataset's
+    config: ``body``, ``pose_prior``, ``generation`` and, from it, the scene ``source`` and
+    ``renderer``; with ``data_root`` (the evaluated dataset's folder) also ``data_root``, for the
+    references that read its ground truth (retrieval_oracle)."""
     gen = plain_dict(generation)
-    return {"body": plain_dict(body), "pose_prior": plain_dict(pose_prior), "generation": gen,
-            "source": dict(gen.get("source") or {"name": "mesh_body"}),
-            "renderer": dict(gen.get("renderer") or {"name": "mesh"})}
+    ctx = {"body": plain_dict(body), "pose_prior": plain_dict(pose_prior), "generation": gen,
+           "source": dict(gen.get("source") or {"name": "mesh_body"}),
+           "renderer": dict(gen.get("renderer") or {"name": "mesh"})}
+    if data_root is not None:
+        ctx["data_root"] = str(data_root)
+    return ctx
 
 
 def build_methods(specs: Mapping[str, Any], context: Mapping[str, Any]) -> Dict[str, Any]:

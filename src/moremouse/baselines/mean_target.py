@@ -10,7 +10,7 @@ will not.
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -31,6 +31,30 @@ def training_frames(generation: Any) -> List[int]:
     from ..data.plan import plan_scenes
 
     return list(dict.fromkeys(s.frame for s in plan_scenes(plain_dict(generation))["train"]))
+
+
+def training_source(who: str, body: Any, pose_prior: Any, generation: Any, num_frames: Optional[int] = None,
+                    scene_source: Any = None, device: Optional[str] = None) -> Tuple[List[int], Any]:
+    """(frames, scene source) of the references that render the dataset's training poses: at most
+    ``num_frames`` training frames (:func:`training_frames`, evenly spread; None = all) and the
+    dataset's scene source built from its configs (``scene_source``: one already built; ``device``:
+    where it renders, default CUDA when available, as the generator). ``who`` names the method in
+    the one-line :class:`ConfigError` for a missing config."""
+    from ..data.plan import even_subset
+
+    if generation is None:
+        raise ConfigError(f"{who} needs the dataset's generation config (data.generation)")
+    gen = plain_dict(generation)
+    frames = even_subset(training_frames(gen), None if num_frames is None else int(num_frames))
+    if not frames:
+        raise ConfigError(f"{who}: the generation config plans no training frames")
+    if scene_source is None:
+        from ..data.generate import build_source
+
+        if body is None or pose_prior is None:
+            raise ConfigError(f"{who} needs the dataset's body and pose_prior configs (or a scene_source)")
+        scene_source = build_source(gen, plain_dict(body), plain_dict(pose_prior), device)
+    return frames, scene_source
 
 
 def camera_key(cameras: Cameras, i: int) -> bytes:
@@ -60,21 +84,8 @@ class MeanTargetBaseline(ReconstructionMethod):
 
     def __init__(self, body: Any = None, pose_prior: Any = None, generation: Any = None, num_frames: Optional[int] = 64,
                  scene_source: Any = None, device: Optional[str] = None) -> None:
-        from ..data.plan import even_subset
-
-        if generation is None:
-            raise ConfigError("mean_target needs the dataset's generation config (data.generation)")
-        gen = plain_dict(generation)
-        self.frames = even_subset(training_frames(gen), None if num_frames is None else int(num_frames))
-        if not self.frames:
-            raise ConfigError("mean_target: the generation config plans no training frames")
-        if scene_source is None:
-            from ..data.generate import build_source
-
-            if body is None or pose_prior is None:
-                raise ConfigError("mean_target needs the dataset's body and pose_prior configs (or a scene_source)")
-            scene_source = build_source(gen, plain_dict(body), plain_dict(pose_prior), device)
-        self.source = scene_source
+        self.frames, self.source = training_source("mean_target", body, pose_prior, generation, num_frames,
+                                                   scene_source, device)
         self._cache: Dict[bytes, Dict[str, Tensor]] = {}
 
     def _render_means(self, cameras: Cameras) -> List[Dict[str, Tensor]]:
@@ -100,4 +111,4 @@ class MeanTargetBaseline(ReconstructionMethod):
         return {f: torch.stack([self._cache[k][f] for k in keys]) for f in FIELDS}
 
 
-__all__ = ["MeanTargetBaseline", "training_frames", "camera_key"]
+__all__ = ["MeanTargetBaseline", "training_frames", "training_source", "camera_key"]

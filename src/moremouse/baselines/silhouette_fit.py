@@ -22,10 +22,10 @@ from torch import Tensor
 
 from ..body.lbs import axis_angle_to_matrix
 from ..cameras import Cameras
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError
 from ..registry import build_from_cfg, register
 from ..render.mesh import MeshRenderer
-from .base import ReconstructionMethod
+from .base import ReconstructionMethod, input_view_mask
 from .silhouette_fit_core import (FitOptions, JointAngles, PosedTemplate, chamfer, initial_rotations, mask_points,
                                   place)
 
@@ -231,17 +231,8 @@ class SilhouetteFitBaseline(ReconstructionMethod):
         return {**cfg, "target_vertices": int(fit_vertices), "texture_size": 16}
 
     def _check(self, input_mask: Tensor, input_camera: Optional[Cameras]) -> Tensor:
-        if input_camera is None:
-            raise InputError("silhouette_fit needs input_camera (the input view's pose and preprocessed intrinsics "
-                             "A·K) to fit the template to the mask in that camera; got None")
-        m = input_mask[..., 0] if input_mask.dim() == 3 else input_mask
-        if m.dim() != 2 or len(input_camera) != 1:
-            raise InputError(f"silhouette_fit: input_mask must be (H,W,1) and input_camera one view; got mask "
-                             f"{tuple(input_mask.shape)}, {len(input_camera)} camera(s)")
-        if (input_camera.height, input_camera.width) != tuple(m.shape):
-            raise InputError(f"silhouette_fit: input_camera is {input_camera.width}x{input_camera.height} but the "
-                             f"mask is {m.shape[1]}x{m.shape[0]}; give the camera of the preprocessed input")
-        return m.detach().float().cpu()
+        return input_view_mask("silhouette_fit", "fit the template to the mask in that camera", input_mask,
+                               input_camera)
 
     def _render(self, vertices: Tensor, cameras: Cameras) -> Dict[str, Tensor]:
         """(V,3) scene vertices -> {rgb, mask, embedding} (N,H,W,C) as ``mesh_body.render_scene`` renders."""

@@ -61,12 +61,14 @@ def load_frame0_tiles(assets_root: Optional[os.PathLike] = None, num_views: int 
 
 def render_fit_masks(vertices: torch.Tensor, faces: torch.Tensor, cams: Cameras, renderer=None,
                      threshold: float = 0.5) -> torch.Tensor:
-    """(N,H,W,1) 0/1 masks of a mesh seen by ``cams`` (the hard z-buffer pass of the mesh renderer:
-    enough for masks and ~10x faster than the soft silhouette)."""
-    from ..registry import build
-
-    renderer = renderer if renderer is not None else build("renderer", "mesh", soft_silhouette=False)
+    """(N,H,W,1) 0/1 masks of a mesh seen by ``cams``: by default the hard z-buffer coverage of the
+    mesh renderer (:func:`moremouse.render.mesh.silhouette_masks`, every face: enough for masks and
+    ~10x faster than the soft silhouette); with a ``renderer``, its alpha above ``threshold``."""
     with torch.no_grad():
+        if renderer is None:
+            from ..render.mesh import silhouette_masks
+
+            return silhouette_masks(vertices, faces, cams, cull=False)[..., None].float()
         r = renderer(vertices, faces, cams)
     return (r["alpha"] > threshold).float()
 

@@ -1,6 +1,6 @@
 """``moremouse-eval``: compare reconstruction methods on the held-out evaluation set (paper Table 1).
 
-    moremouse-eval ckpt_path=RUN/checkpoints/last.ckpt            # MoReMouse vs. template and mean_target
+    moremouse-eval ckpt_path=RUN/checkpoints/last.ckpt            # MoReMouse vs. the references (configs/eval.yaml)
     moremouse-eval ckpt_path=A.ckpt +methods.ablation='{name: moremouse, ckpt_path: B.ckpt}'
     moremouse-eval data_root=/data/dense_view-xxxx ckpt_path=...   # an existing dataset folder
 
@@ -29,8 +29,8 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
     """{label: {name: <baseline key>, ...args}} -> {label: ReconstructionMethod}.
 
     Default specs: the ``methods`` mapping plus the ``ckpt_path`` shorthand (``ckpt``: deprecated alias). Baselines that take the
-    scene's ``body`` / ``pose_prior`` / ``generation`` / ``source`` / ``renderer`` get ``context``
-    (default: the run's data config, :func:`moremouse.baselines.scene_context`)."""
+    scene's ``body`` / ``pose_prior`` / ``generation`` / ``source`` / ``renderer`` (/ ``data_root``) get ``context``
+    (default: the run's data config without a dataset folder, :func:`moremouse.baselines.scene_context`)."""
     from ..baselines import build_methods as build, scene_context
     from ..utils.config import plain_dict
 
@@ -57,15 +57,15 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     check_config(cfg, ("data", "eval"))  # types and sizes before any work
     out = refuse_nonempty(Path(cfg.get("out") or cfg.paths.output_dir), bool(cfg.get("overwrite", False)),
                           "evaluation output")
-    context = None
     if cfg.get("data_root"):
         root = Path(cfg.data_root)
         if not (root / "manifest.json").is_file():
             raise InputNotFoundError(f"data_root {root} has no manifest.json (not a dense-view dataset)")
         manifest = read_manifest(root)  # the scene references render the dataset's own scene
-        context = scene_context(manifest["body"], manifest["pose_prior"], manifest["generation"])
+        context = scene_context(manifest["body"], manifest["pose_prior"], manifest["generation"], root)
     else:
         root, _ = ensure_dataset(cfg.data, cfg.body, cfg.pose_prior, str(cfg.paths.data_dir))
+        context = scene_context(cfg.body, cfg.pose_prior, cfg.data.generation, root)
     methods = build_methods(cfg, context=context)
     eval_cfg = EvalConfig.from_any(cfg.eval)
     with torch.no_grad():
@@ -109,9 +109,9 @@ def run_real_set(cfg: DictConfig, methods: Dict[str, Any], eval_cfg: Any, out: P
     if not rc.enabled:
         return None
     scored = {n: m for n, m in methods.items() if not getattr(m, "needs_scene", False)}
-    if len(scored) < len(methods):  # external_renders: renders of the synthetic export's scenes only
-        log.warning("real-data evaluation without %s (renders made for the synthetic export)",
-                    ", ".join(sorted(set(methods) - set(scored))))
+    if len(scored) < len(methods):  # external_renders (renders of the export's scenes), retrieval_oracle (their truth)
+        log.warning("real-data evaluation without %s (they need the synthetic set's scenes: renders made for its "
+                    "export, or its ground truth)", ", ".join(sorted(set(methods) - set(scored))))
     if not scored:
         return None
     methods, main = scored, main if main in scored else next(iter(scored))

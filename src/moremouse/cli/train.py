@@ -149,7 +149,7 @@ def _final_eval(cfg: DictConfig, dm, run_dir, systems: dict, global_step: int) -
     if "dmtet" in systems:
         methods["moremouse_nerf"] = MoReMouseMethod(net=systems["nerf"].net, label=f"MoReMouse ({name}, stage-1 NeRF)")
     methods.update(build_methods({b: {"name": b} for b in cfg.get("eval_baselines") or []},
-                                 scene_context(cfg.body, cfg.pose_prior, cfg.data.generation)))
+                                 scene_context(cfg.body, cfg.pose_prior, cfg.data.generation, dm.root)))
     with torch.no_grad():
         results = evaluate_methods(methods, str(dm.root), ecfg, out_dir=run_dir / "eval")
     notes = {"experiment": cfg.get("experiment_name", "custom"), "global_step": global_step,

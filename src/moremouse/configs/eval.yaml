@@ -17,6 +17,10 @@ methods:            # label -> {name: <baseline registry key>, ...constructor ar
   mean_target:      # per camera, the mean ground truth of training frames: the best constant prediction
     name: mean_target
     num_frames: 64  # training frames averaged (evenly spread); null = all
+  retrieval:        # nearest training pose: every training pose's silhouette in the input camera, the best mask IoU
+    name: retrieval # with the input mask (ties: lowest frame) rendered in the targets; reads the mask (docs/methods.md)
+  retrieval_oracle: # ORACLE: the training pose of the best mean IoU with the TRUE target masks (reads the ground
+    name: retrieval_oracle # truth, not the image): the bound of any pose lookup
   silhouette_fit:   # the body's rest shape fitted to the input mask in the input camera (global pose, scale,
     name: silhouette_fit # spine / neck / tail bends; docs/silhouette_fit.md): reads the mask only
 real:               # the real-data protocol (paper Table A1) on a calibrated multi-view capture

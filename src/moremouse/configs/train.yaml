@@ -26,5 +26,7 @@ checkpoint:
   every_n_steps: 250
   keep: -1                 # keep every periodic checkpoint (+ last.ckpt)
 final_eval: true           # evaluate on the held-out frames after training
-eval_baselines: [template, mean_target] # input-blind references evaluated beside the model: the rest-pose
-                           # template and the per-camera mean ground truth of training frames
+eval_baselines: [template, mean_target, retrieval, retrieval_oracle] # references evaluated beside the model:
+                           # the rest-pose template and the per-camera mean ground truth of training frames
+                           # (input-blind), the nearest training pose to the input mask (with its input controls,
+                           # eval/train.yaml) and the ORACLE training pose for the true target masks (docs/methods.md)

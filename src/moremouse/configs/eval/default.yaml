@@ -1,5 +1,5 @@
 # The `eval` group: the held-out evaluation of moremouse-eval and of moremouse-train's final
-# evaluation (train uses eval/train.yaml: these values, controls for the final stage only).
+# evaluation (train uses eval/train.yaml: these values, controls for the final stage and retrieval only).
 # Schema: moremouse.evaluation.runner.EvalConfig (unknown keys are refused).
 max_scenes: null         # null = all evaluation frames
 hull_resolution: 64
