@@ -1,8 +1,9 @@
-"""NeRF rendering speed (issue #10 §5): the dense path against TripoSR's renderer at identical
-work, and empty-space skipping + early ray termination on a trained checkpoint.
+"""NeRF rendering speed (issue #10 §5, issue #19 §4): the dense path against TripoSR's renderer at
+identical work, without and with autograd, empty-space skipping + early ray termination on a
+trained checkpoint, and one training step of the embedded default.
 
     python benchmarks/bench_nerf_render.py [--ckpt RUN/checkpoints/last.ckpt] [--data-root DIR]
-        [--scenes 12] [--reps 3] [--threads 1]
+        [--scenes 12] [--reps 3] [--threads 1] [--grad-resolution 64] [--train-steps 8]
     TRIPOSR_PATH=/path/to/TripoSR python benchmarks/bench_nerf_render.py ...
 
 1. Dense, synthetic: a random 3×40×64² triplane, concatenated features, a 9×64 SiLU MLP, 128
@@ -14,10 +15,19 @@ work, and empty-space skipping + early ray termination on a trained checkpoint.
    ``tsr/utils.py`` imports rembg, trimesh, imageio, omegaconf and PIL; the renderer needs
    einops); otherwise the dense figure alone with a note. TripoSR samples a cube, we a sphere:
    same sample count, slightly different images.
+1b. Forward + backward, synthetic: the same work on a ``--grad-resolution``² view (64²: 4096
+   rays, one chunk; autograd keeps every sample's activations, so a 128² view needs ~10 GB),
+   loss = Σ rendered RGB, gradients to the MLP's weights and to the triplanes (as in training,
+   where they flow on to the encoder), bin midpoints on both sides, ours with ``occupancy:
+   false`` (renders with autograd are dense anyway).
 2. Trained: with ``--ckpt``, held-out scenes of the dataset it was trained on (eval split, every
    target view at its native size), rendered dense (``occupancy: false``) and with skipping,
    interleaved; rays/s both ways, the per-scene speed-up, and the PSNR of the skipping render's
    RGB (and embedding) against the dense render.
+3. Training step: with ``--train-steps N``, ``moremouse-train experiment=full``'s stage-1 step
+   (the tiny model, a batch of 4 scenes of the dataset in the user cache, one 32² patch per
+   target view): ``training_step`` + backward + an AdamW step, the median over N batches after
+   one warm-up step (batches loaded beforehand; no Trainer, logger or scheduler).
 
 Figures are medians over interleaved repetitions of wall and process-CPU time (other processes
 slow every figure alike; the load average is recorded). Prints one JSON object last.
@@ -122,6 +132,40 @@ def bench_dense(res: int, reps: int, classes) -> dict:
     if "triposr" in out:
         out["speedup_vs_triposr_cpu"] = round(out["triposr"]["cpu_s"] / out["ours_dense"]["cpu_s"], 2)
         out["speedup_vs_triposr_wall"] = round(out["triposr"]["wall_s"] / out["ours_dense"]["wall_s"], 2)
+    return out
+
+
+def bench_grad(res: int, reps: int, classes) -> dict:
+    """Forward + backward at identical work: loss = Σ rendered RGB, gradients to the field's
+    weights and to the triplanes (as in training, where they flow on to the encoder). Bin
+    midpoints on both sides (eval mode, autograd on), occupancy off (renders with autograd are
+    dense anyway)."""
+    tri, fld, dense, _, cam = synthetic_setup(res)
+    tri.requires_grad_(True)
+
+    def ours():
+        dense(fld, tri, cam)["rgb"].sum().backward()
+
+    runs = {"ours": ours}
+    if classes is not None:
+        ren, mlp = triposr_twin(classes, fld, 40, 128, 8192)
+        o, d = cam.pixel_rays()
+        o, d = o[0].view(res, res, 3), d[0].view(res, res, 3)
+        tri0 = tri.detach()[0].clone().requires_grad_(True)
+        runs["triposr"] = lambda: ren(mlp, tri0, o, d).sum().backward()
+    times = {k: [] for k in runs}
+    for _ in range(reps):
+        for name, fn in runs.items():
+            _, w, c = timed(fn)
+            times[name].append((w, c))
+    out = {}
+    for name, t in times.items():
+        w, c = statistics.median(x[0] for x in t), statistics.median(x[1] for x in t)
+        out[name] = {"wall_s": round(w, 3), "cpu_s": round(c, 3), "rays_per_s_wall": round(res * res / w),
+                     "rays_per_s_cpu": round(res * res / c)}
+    if "triposr" in out:
+        out["speedup_vs_triposr_cpu"] = round(out["triposr"]["cpu_s"] / out["ours"]["cpu_s"], 2)
+        out["speedup_vs_triposr_wall"] = round(out["triposr"]["wall_s"] / out["ours"]["wall_s"], 2)
     return out
 
 
@@ -235,6 +279,52 @@ def bench_trained(ckpt: str, data_root, scenes: int, reps: int, options=()) -> d
     }
 
 
+# -- 3. one training step of the embedded default -------------------------------------------------
+
+def bench_train_step(steps: int, overrides=()) -> dict:
+    """``moremouse-train experiment=full``'s stage-1 step (the tiny model, a batch of 4 scenes of
+    the user-cache dataset, one 32² patch per target view): training_step + backward + AdamW step,
+    timed over ``steps`` batches after one warm-up step (the batches are loaded beforehand)."""
+    import warnings
+
+    from hydra import compose, initialize_config_module
+
+    from moremouse.configs import register_resolvers
+    from moremouse.registry import build, build_from_cfg
+
+    register_resolvers()
+    with initialize_config_module("moremouse.configs", version_base=None):
+        cfg = compose(config_name="train", overrides=["experiment=full", *overrides])
+    torch.manual_seed(int(cfg.seed))
+    dm = build_from_cfg("dataset", {"name": cfg.data.name}, data=cfg.data, body=cfg.body, pose_prior=cfg.pose_prior,
+                        data_dir=str(cfg.paths.data_dir))
+    if not (dm.root / "manifest.json").is_file():
+        raise SystemExit(f"no dataset at {dm.root}: run `moremouse-train experiment=full` once (it generates it)")
+    system = build("system", cfg.system, model=cfg.model, loss=cfg.loss, optim=cfg.optim, visuals=None,
+                   fg_ray_fraction=float(cfg.get("fg_ray_fraction", 0.5)))
+    system.train()
+    opt = torch.optim.AdamW(system.parameters(), lr=1e-4)
+    loader = iter(dm.train_dataloader())
+    batches = [next(loader) for _ in range(steps + 1)]
+    def step(batch, i):
+        loss = system.training_step(batch, i)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    times = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log outside a Trainer
+        for i, batch in enumerate(batches):
+            _, w, c = timed(lambda: step(batch, i))
+            if i:
+                times.append((w, c))
+    w, c = statistics.median(x[0] for x in times), statistics.median(x[1] for x in times)
+    return {"experiment": "full", "overrides": list(overrides), "batch_size": int(batches[0]["input_rgb"].shape[0]),
+            "steps": steps, "step_wall_s": round(w, 3), "step_cpu_s": round(c, 3),
+            "steps_per_min_wall": round(60 / w, 1)}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ckpt", default=None, help="trained MoReMouse checkpoint (section 2)")
@@ -244,7 +334,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--resolution", type=int, default=128, help="side of the synthetic view")
     ap.add_argument("--set", nargs="*", default=[], help="renderer options for section 2, key=value")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--grad-resolution", type=int, default=64,
+                    help="side of the synthetic view for forward + backward (its graph holds every sample)")
     ap.add_argument("--no-synthetic", action="store_true", help="skip section 1")
+    ap.add_argument("--train-steps", type=int, default=0,
+                    help="section 3: time this many training steps of experiment=full (0: skip)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     result = {"benchmark": "nerf_render", "threads": args.threads, "torch": torch.__version__,
@@ -263,6 +357,17 @@ def main(argv=None) -> dict:
         print(f"  ours dense / TripoSR: x{dense['speedup_vs_triposr_cpu']} (CPU), "
               f"x{dense['speedup_vs_triposr_wall']} (wall)")
     result["synthetic"] = dense
+    if not args.no_synthetic:
+        print(f"1b. forward + backward, synthetic ({args.grad_resolution}² view, loss = Σ rgb)")
+        grad = bench_grad(args.grad_resolution, args.reps, classes)
+        for name in ("ours", "triposr"):
+            if name in grad:
+                g = grad[name]
+                print(f"  {name:14s} {g['rays_per_s_cpu']:7d} rays/s CPU, {g['rays_per_s_wall']:7d} wall")
+        if "speedup_vs_triposr_cpu" in grad:
+            print(f"  ours / TripoSR: x{grad['speedup_vs_triposr_cpu']} (CPU), "
+                  f"x{grad['speedup_vs_triposr_wall']} (wall)")
+        result["synthetic_grad"] = grad
     if args.ckpt:
         print(f"2. trained checkpoint {args.ckpt}: dense vs skipping")
         tr = bench_trained(args.ckpt, args.data_root, args.scenes, args.reps, args.set)
@@ -273,6 +378,12 @@ def main(argv=None) -> dict:
         result["trained"] = tr
     else:
         print("2. trained checkpoint: skipped (pass --ckpt RUN/checkpoints/last.ckpt)")
+    if args.train_steps:
+        print(f"3. training step of experiment=full ({args.train_steps} steps)")
+        ts = bench_train_step(args.train_steps)
+        print(f"  {ts['step_wall_s']:.3f} s wall, {ts['step_cpu_s']:.3f} s CPU per step "
+              f"({ts['steps_per_min_wall']} steps/min)")
+        result["train_step"] = ts
     result["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     print(json.dumps(result))
     return result

@@ -10,6 +10,7 @@ from torch import nn
 from moremouse.cameras.rigs import sphere_rig
 from moremouse.models import MultiHeadMLPField, NeRFRenderer
 from moremouse.models import field as field_module
+from moremouse.models import nerf_renderer as renderer_module
 from moremouse.models.occupancy import build_occupancy, grid_corners, lookup_occupancy, occupied_fraction
 
 
@@ -60,6 +61,68 @@ def test_field_no_grad_blocks_match_autograd_path(monkeypatch):
         assert set(got) == set(ref) == {"density", "features", "deformation"}
         for k in ref:
             assert torch.allclose(got[k], ref[k], atol=1e-6), k
+
+
+def _grads(outputs, inputs, weights):
+    """Gradients of Σ w·output (fixed random weights per output) with respect to ``inputs``."""
+    loss = sum((outputs[k] * weights[k]).sum() for k in weights)
+    return torch.autograd.grad(loss, inputs, allow_unused=True)
+
+
+def test_field_autograd_blocks_match_one_pass(monkeypatch):
+    """With autograd on the CPU the field runs in blocks of GRAD_BLOCK points: the same outputs and
+    gradients (triplanes, per-point features, weights) as one pass, to float rounding (atol 1e-6
+    on outputs, 1e-5 relative on gradients: only the sums over points of the weight gradients are
+    split)."""
+    torch.manual_seed(0)
+    for aggregate, pc in (("concat", 0), ("sum", 5)):
+        fld = MultiHeadMLPField(8, width=16, trunk_layers=3, aggregate=aggregate, point_channels=pc,
+                                heads=("density", "features", "deformation"))
+        tri = torch.randn(2, 3, 8, 6, 6, requires_grad=True)
+        pts = torch.rand(2, 333, 3) * 1.6 - 0.8
+        pf = torch.randn(2, 333, pc, requires_grad=True) if pc else None
+        inputs = [tri, *fld.parameters()] + ([pf] if pc else [])
+        weights = {"density": torch.randn(2, 333, 1), "features": torch.randn(2, 333, 6),
+                   "deformation": torch.randn(2, 333, 3)}
+        monkeypatch.setattr(field_module, "GRAD_BLOCK", 10 ** 9)
+        ref = fld(tri, pts, point_features=pf)
+        ref_g = _grads(ref, inputs, weights)
+        monkeypatch.setattr(field_module, "GRAD_BLOCK", 100)  # 50 points of each of the 2 scenes per block
+        got = fld(tri, pts, point_features=pf)
+        got_g = _grads(got, inputs, weights)
+        for k in ref:
+            assert torch.allclose(got[k], ref[k], atol=1e-6), k
+        for a, b in zip(got_g, ref_g):
+            assert torch.allclose(a, b, rtol=1e-5, atol=1e-6 * b.abs().max().item())
+
+
+@pytest.mark.parametrize("mode", ["eval", "train", "normals", "checkpoint"])
+def test_renderer_autograd_blocks_match_one_pass(monkeypatch, mode):
+    """A dense render with autograd on the CPU runs its rays in blocks of GRAD_BLOCK samples: the
+    same image and the same gradients as one pass (training mode: the same stratified samples;
+    normals: through the double backward of the normal term; checkpointed blocks too)."""
+    torch.manual_seed(0)
+    fld = MultiHeadMLPField(8, width=16, trunk_layers=2, embedding_channels=3, heads=("density", "features"))
+    tri = torch.randn(2, 3, 8, 6, 6, requires_grad=True)
+    cams = sphere_rig(2, resolution=6)
+    rnd = NeRFRenderer(num_samples=16, occupancy=False, checkpoint=mode == "checkpoint", density_activation="trunc_exp")
+    rnd.train(mode != "eval")
+    normals = mode == "normals"
+    keys = ("rgb", "embedding", "opacity", "depth") + (("normal",) if normals else ())
+    weights = {k: torch.randn(2, 2, 6, 6, {"rgb": 3, "embedding": 3, "normal": 3}.get(k, 1)) for k in keys}
+    inputs = [tri, *fld.parameters()]
+    results = []
+    for block in (10 ** 9, 40):  # one pass; then 1 ray of 2 scenes x 16 samples per block
+        monkeypatch.setattr(renderer_module, "GRAD_BLOCK", block)
+        monkeypatch.setattr(field_module, "GRAD_BLOCK", block)
+        torch.manual_seed(1)
+        out = rnd(fld, tri, cams, normals=normals)
+        results.append((out, _grads(out, inputs, weights)))
+    (ref, ref_g), (got, got_g) = results
+    for k in keys:
+        assert torch.allclose(got[k], ref[k], atol=1e-6), k
+    for a, b in zip(got_g, ref_g):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-6 * b.abs().max().item())
 
 
 def test_occupancy_grid_covers_the_density_and_lookup_matches_cells():

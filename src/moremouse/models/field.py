@@ -25,6 +25,13 @@ HEADS = ("density", "features", "deformation", "sdf")
 #: floats) stay in the CPU cache and the activations run in place: about 3× faster on a 9×64 MLP
 #: than one pass over a million points, with identical outputs (the MLP is per point).
 NO_GRAD_BLOCK = 8192
+#: Points per block (all batch elements together) when the field runs with autograd on the CPU
+#: (the NeRF renderer already queries it in blocks this size; this covers other callers such as
+#: the DMTet stage): each block's activations and, in backward, their gradients stay cache-sized,
+#: where one pass over a large call spends most of its time on memory traffic and on page faults
+#: of its large buffers. The same outputs, and gradients up to float rounding (the MLP is per
+#: point; only the sums of the weight gradients over the points are split)
+GRAD_BLOCK = 8192
 
 
 def sample_triplanes(triplanes: Tensor, points: Tensor, radius: float, aggregate: str = "concat") -> Tensor:
@@ -123,7 +130,8 @@ class MultiHeadMLPField(nn.Module):
         features), required when the field was built with ``point_channels > 0``.
 
         Without autograd the activations run in place and, on the CPU, the points in blocks of
-        :data:`NO_GRAD_BLOCK` (same outputs, faster)."""
+        :data:`NO_GRAD_BLOCK` (same outputs, faster); with autograd on the CPU, in blocks of
+        :data:`GRAD_BLOCK` points."""
         names = list(heads or list(self.heads))
         for name in names:
             if name not in self.heads:
@@ -132,11 +140,13 @@ class MultiHeadMLPField(nn.Module):
             raise ValueError(f"this field takes {self.point_channels} per-point feature channels "
                              f"(point_features), got {None if point_features is None else tuple(point_features.shape)}")
         n = points.shape[1] if points.dim() == 3 else 0
-        if torch.is_grad_enabled() or n <= NO_GRAD_BLOCK or points.device.type != "cpu":
-            return self._forward(triplanes, points, names, point_features, not torch.is_grad_enabled())
-        parts = [self._forward(triplanes, points[:, i:i + NO_GRAD_BLOCK], names,
-                               None if point_features is None else point_features[:, i:i + NO_GRAD_BLOCK], True)
-                 for i in range(0, n, NO_GRAD_BLOCK)]
+        grad = torch.is_grad_enabled()
+        block = max(1, GRAD_BLOCK // points.shape[0]) if grad and n else NO_GRAD_BLOCK
+        if n <= block or points.device.type != "cpu":
+            return self._forward(triplanes, points, names, point_features, not grad)
+        parts = [self._forward(triplanes, points[:, i:i + block], names,
+                               None if point_features is None else point_features[:, i:i + block], not grad)
+                 for i in range(0, n, block)]
         return {k: torch.cat([p[k] for p in parts], 1) for k in names}
 
     def _forward(self, triplanes: Tensor, points: Tensor, names: Sequence[str], point_features: Optional[Tensor],

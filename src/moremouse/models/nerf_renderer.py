@@ -21,7 +21,8 @@ behind a stopped ray. Measured on the 48 held-out scenes of the trained tiny mod
 128², 32 samples): PSNR of the RGB against the dense render ≥ 85 dB (target: 40 dB), opacity
 within 0.006, about 3.5× faster on the CPU (``benchmarks/bench_nerf_render.py``).
 Renders with autograd (training steps) are always dense, so training is unchanged; set
-``occupancy: false`` for the paper's dense renderer everywhere.
+``occupancy: false`` for the paper's dense renderer everywhere. On the CPU they run in blocks of
+:data:`GRAD_BLOCK` samples (same result, a speed measure only).
 """
 
 from __future__ import annotations
@@ -52,6 +53,14 @@ MARCH_GROWTH = 2
 #: a render builds an occupancy grid only when its (G+1)³ corner queries are at most this share
 #: of the render's own samples per scene (a small render is cheaper dense)
 GRID_BUDGET = 0.5
+#: samples (all batch elements together) per block of rays when a dense render runs with autograd
+#: on the CPU: each block's field query and compositing and, in backward, their gradients work on
+#: cache-sized tensors. One pass over a whole chunk (8192 rays × 128 samples × 64 channels: 256 MB
+#: per activation) spent most of its time on memory traffic and on page faults of its fresh large
+#: buffers (more system than user time). The result is that of one pass up to float rounding (a
+#: ray's samples stay in one block; only sums over rays, the weight gradients, are split);
+#: forward + backward 2.5-3× faster (``benchmarks/bench_nerf_render.py``, docs/benchmarks.md)
+GRAD_BLOCK = NO_GRAD_BLOCK
 
 
 def background_color(bg: Union[str, Sequence[float], Tensor]) -> Tuple[float, float, float]:
@@ -172,15 +181,26 @@ class NeRFRenderer(nn.Module):
 
     def _integrate_rays(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
                         delta: Tensor, hit: Tensor, occupancy: Optional[Tensor], normals: bool) -> Dict[str, Tensor]:
-        """Sparse with ``occupancy`` (B, G, G, G), else dense (checkpointed when so configured and
+        """Sparse with ``occupancy`` (B, G, G, G), else dense (with autograd on the CPU in blocks of
+        rays of :data:`GRAD_BLOCK` samples; checkpointed, block by block, when so configured and
         training without normals). origins, dirs (B, n, 3); t, delta (B, n, S); hit (B, n) ->
         premultiplied ``features``, ``opacity``, ... (B, n, k)."""
         args = (triplanes, origins, dirs, t, delta, hit)
         if occupancy is not None:
             return self._integrate_sparse(field, *args, occupancy, normals)
-        if self.checkpoint and not normals and torch.is_grad_enabled() and self.training:
-            return checkpoint(self._integrate, field, *args, False, use_reentrant=False)
-        return self._integrate(field, *args, normals)
+        ckpt = self.checkpoint and not normals and torch.is_grad_enabled() and self.training
+        b, n, s = t.shape
+        step = max(1, GRAD_BLOCK // (b * s))
+        if not torch.is_grad_enabled() or origins.device.type != "cpu" or n <= step:
+            step = n
+        parts = []
+        for i in range(0, n, step):
+            block = (triplanes, *(x[:, i:i + step] for x in args[1:]))
+            parts.append(checkpoint(self._integrate, field, *block, False, use_reentrant=False) if ckpt
+                         else self._integrate(field, *block, normals))
+        if len(parts) == 1:
+            return parts[0]
+        return {k: torch.cat([p[k] for p in parts], 1) for k in parts[0]}
 
     def _integrate(self, field: nn.Module, triplanes: Tensor, origins: Tensor, dirs: Tensor, t: Tensor,
                    delta: Tensor, hit: Tensor, normals: bool) -> Dict[str, Tensor]:
