@@ -125,3 +125,103 @@ def test_anipose_toml_reader():
     centre = cams.centers.mean(0, keepdim=True)
     _, z = cams.project(centre)
     assert (z > 0).all()
+
+
+# -- calibrations are checked where they are read (issue #22 items 1, 2) -------------------------------
+def _spoil(cams, what):
+    """A copy of ``cams`` with camera 1 broken: ``nan_K``, ``singular_K``, ``inf_t``, ``not_rotation``."""
+    K, R, t = cams.K.clone(), cams.R.clone(), cams.t.clone()
+    if what == "nan_K":
+        K[1, 0, 0] = float("nan")
+    elif what == "singular_K":
+        K[1, 2, 2] = 0.0  # last row 0: det 0, focal lengths still > 0
+    elif what == "inf_t":
+        t[1, 2] = float("inf")
+    elif what == "not_rotation":
+        R[1] = R[1] * 2.0
+    return Cameras(K, R, t, cams.width, cams.height, cams.dist, list(cams.names))
+
+
+def _dannce_json(cams, path):
+    import json
+
+    entries = [{"name": n, "K_matlab": cams.K[i].T.tolist(), "r_matlab": cams.R[i].T.tolist(),
+                "t": cams.t[i].tolist(), "RDistort": [0.0, 0.0], "TDistort": [0.0, 0.0]}
+               for i, n in enumerate(cams.names)]
+    path.write_text(json.dumps({"cameras": entries}))  # json writes NaN / Infinity as Python reads them
+    return path
+
+
+def _anipose_toml(cams, path):
+    def arr(x):
+        return "[" + ", ".join(("nan" if math.isnan(v) else ("inf" if math.isinf(v) else repr(v)))
+                               if not isinstance(v, list) else arr(v) for v in x) + "]"
+
+    lines = []
+    for i, n in enumerate(cams.names):
+        rvec = _rotvec(cams.R[i].double().numpy())
+        lines += [f"[cam_{i}]", f"name = '{n}'", f"size = [{cams.width}, {cams.height}]",
+                  f"matrix = {arr(cams.K[i].tolist())}", "distortions = [0.0, 0.0, 0.0, 0.0, 0.0]",
+                  f"rotation = {arr(rvec.tolist())}", f"translation = {arr(cams.t[i].tolist())}", ""]
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _rotvec(R):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+@pytest.mark.parametrize("what, message", [("nan_K", "K is not finite"), ("singular_K", "K is singular"),
+                                           ("inf_t", "t is not finite"), ("not_rotation", "R is not a rotation")])
+@pytest.mark.parametrize("fmt", ["moremouse", "dannce_json", "dannce_mat", "anipose"])
+def test_bad_calibrations_are_refused_by_every_reader(tmp_path, what, message, fmt):
+    from moremouse.errors import InputError
+
+    good = dannce_like_rig(num_cameras=3)
+    bad = _spoil(good, what)
+    if fmt == "anipose" and what == "not_rotation":
+        pytest.skip("anipose stores a rotation vector: its R is a rotation by construction")
+    if fmt == "moremouse":
+        path = tmp_path / "cameras.json"
+        bad.save(str(path))
+    elif fmt == "dannce_json":
+        path = _dannce_json(bad, tmp_path / "dannce.json")
+    elif fmt == "dannce_mat":
+        import scipy.io
+
+        dtype = [("K", "O"), ("r", "O"), ("t", "O"), ("RDistort", "O"), ("TDistort", "O")]
+        params = np.empty((len(bad), 1), dtype=object)
+        for i in range(len(bad)):
+            s = np.empty((1, 1), dtype=dtype)
+            s[0, 0] = (bad.K[i].T.double().numpy(), bad.R[i].T.double().numpy(), bad.t[i].double().numpy()[None],
+                       np.zeros((1, 2)), np.zeros((1, 2)))
+            params[i, 0] = s
+        path = tmp_path / "label3d_dannce.mat"
+        scipy.io.savemat(path, {"params": params, "camnames": np.array([[n] for n in bad.names], dtype=object)})
+    else:
+        path = _anipose_toml(bad, tmp_path / "calibration.toml")
+    with pytest.raises(InputError, match=message) as info:
+        read_cameras(str(path), size=(good.width, good.height))
+    line = str(info.value)
+    assert "\n" not in line and str(path) in line and repr(bad.names[1]) in line  # the file and the camera
+    # the same file with good cameras reads (the check refuses only what is broken)
+    if fmt == "moremouse":
+        good.save(str(path))
+    elif fmt == "dannce_json":
+        _dannce_json(good, path)
+    elif fmt == "anipose":
+        _anipose_toml(good, path)
+    else:
+        return
+    assert len(read_cameras(str(path), size=(good.width, good.height))) == 3
+
+
+def test_real_calibrations_pass_the_check():
+    from moremouse.cameras import check_calibration
+
+    for rel in ("real/markerless_mouse_1/label3d_dannce.mat", "real/markerless_mouse_1/cameras.json",
+                "real/sleap_min_session/calibration.toml"):
+        cams = read_cameras(str(require_asset(rel)))
+        assert check_calibration(cams, rel) is cams

@@ -104,3 +104,22 @@ def test_cli_bad_input_exits_2(tmp_path):
            f"hydra.run.dir={tmp_path / 'run'}", "progress=false", "calibration=/nonexistent/calib.xyz"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "unknown calibration format" in r.stderr, r.stderr[-2000:]
+
+
+def test_a_calibration_with_nan_or_singular_k_is_refused_before_any_frame(tmp_path):
+    """Issue #22 item 1: a NaN K used to give a capture of NaN cameras with exit status 0."""
+    from moremouse.cameras import Cameras, dannce_like_rig
+
+    cams = dannce_like_rig(num_cameras=2)
+    for what, message in (("nan", "K is not finite"), ("singular", "K is singular")):
+        K = cams.K.clone()
+        if what == "nan":
+            K[0, 1, 1] = float("nan")
+        else:
+            K[0, 2, 2] = 0.0
+        calib = tmp_path / f"{what}.json"
+        Cameras(K, cams.R, cams.t, cams.width, cams.height, None, list(cams.names)).save(str(calib))
+        out = tmp_path / f"cap_{what}"
+        with pytest.raises(ValueError, match=message):
+            run_capture({**_cfg(TINY), "calibration": str(calib)}, out)
+        assert not (out / "capture.json").exists() and not (out / "images").exists()

@@ -205,3 +205,35 @@ def test_mask_spec_resolution(tmp_path):
     Image.fromarray(np.zeros(blob.shape, np.uint8)).save(tmp_path / "empty.png")
     with pytest.raises(InputError, match="empty mask"):
         MaskSource(str(tmp_path / "empty.png"), inputs, SegmenterConfig()).mask_for(next(iter(inputs)), img, None)
+
+
+# -- determinism (issue #22 item 4) ----------------------------------------------------------------------
+def mottled_scene(seed=1, h=120, w=160):
+    """A floor of four colours and a mottled dark animal with a soft edge: GrabCut's k-means
+    initialisation matters here (with OpenCV's generator in other states the mask differed by 38 px)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:h, :w]
+    floor = rng.choice(np.array([[215, 210, 200], [190, 185, 180], [230, 228, 220], [170, 160, 150]]), size=(h, w))
+    floor = floor + rng.normal(0, 18, (h, w, 3))
+    fur = rng.choice(np.array([[50, 45, 40], [90, 80, 70], [30, 28, 26], [120, 100, 90]]), size=(h, w))
+    fur = fur + rng.normal(0, 20, (h, w, 3))
+    a = np.clip((1.3 - ((xx - 80) / 34) ** 2 - ((yy - 62) / 20) ** 2) / 0.6, 0, 1)[..., None]
+    return (floor * (1 - a) + fur * a).clip(0, 255).astype(np.uint8)
+
+
+def test_grabcut_mask_does_not_depend_on_what_ran_before():
+    import cv2
+
+    img, seg = mottled_scene(), build_segmenter("grabcut", {})
+    masks = []
+    for state in (1, 7920, 15839, 23758):  # OpenCV's global generator as other code may leave it
+        cv2.setRNGSeed(state)
+        masks.append(seg(img))
+    masks.append(seg(img))  # right after itself
+    seg(mottled_scene(seed=4))  # ... and after another image
+    masks.append(seg(img))
+    assert all(np.array_equal(masks[0], m) for m in masks[1:]), [int((masks[0] != m).sum()) for m in masks]
+    other = build_segmenter("grabcut", {"seed": 3})(img)  # the seed is an option (recorded in run.json)
+    assert other.shape == img.shape[:2]
+    with pytest.raises(ConfigError, match="grabcut seed"):
+        build_segmenter("grabcut", {"seed": -1})

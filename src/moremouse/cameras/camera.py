@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import torch
 from torch import Tensor
@@ -232,9 +232,46 @@ class Cameras:
 
         d = read_json(path, "moremouse camera JSON")
         try:
-            return cls.from_dict(d, dtype)
+            cams = cls.from_dict(d, dtype)
         except ValueError as exc:
             raise InputError(f"{path}: {exc}") from exc
+        return check_calibration(cams, path)
+
+
+#: largest deviation of RᵀR from the identity a calibration's rotation may have
+ROTATION_TOLERANCE = 1e-3
+#: smallest ratio of K's smallest to largest singular value (below it K is singular)
+K_CONDITION_LIMIT = 1e-9
+
+
+def check_calibration(cams: "Cameras", source: Any) -> "Cameras":
+    """``cams`` when every camera read from a calibration (``source``: the file) is usable, else one
+    :class:`moremouse.errors.InputError` naming the file, the camera and what is wrong: a K, R, t
+    or distortion with NaN or inf, focal lengths that are not > 0, a singular K, an R that is not a
+    rotation, or an image size below 1 pixel. Every calibration reader calls it, so a bad file is
+    refused where it is read, before any work."""
+    from ..errors import InputError
+
+    if cams.width < 1 or cams.height < 1:
+        raise InputError(f"{source}: image size {cams.width}x{cams.height} (must be at least 1x1 pixels)")
+    K, R = cams.K.detach().double().cpu(), cams.R.detach().double().cpu()
+    parts = {"K": K, "R": R, "t": cams.t.detach().double().cpu(), "distortion": cams.dist.detach().double().cpu()}
+    for i, name in enumerate(cams.names):
+        where = f"{source}: camera {name!r}"
+        for what, x in parts.items():
+            if not bool(torch.isfinite(x[i]).all()):
+                raise InputError(f"{where}: {what} is not finite (NaN or inf): {x[i].tolist()}")
+        if not (K[i, 0, 0] > 0 and K[i, 1, 1] > 0):
+            raise InputError(f"{where}: the focal lengths K[0,0], K[1,1] must be > 0, got "
+                             f"{K[i, 0, 0].item():g}, {K[i, 1, 1].item():g}")
+        sv = torch.linalg.svdvals(K[i])
+        if not sv[-1] > K_CONDITION_LIMIT * sv[0]:
+            raise InputError(f"{where}: K is singular (it cannot map pixels back to rays): {K[i].tolist()}")
+        err = (R[i].T @ R[i] - torch.eye(3, dtype=R.dtype)).abs().max().item()
+        if err > ROTATION_TOLERANCE or torch.linalg.det(R[i]).item() <= 0:
+            raise InputError(f"{where}: R is not a rotation (|RᵀR - I| = {err:.3g}, det "
+                             f"{torch.linalg.det(R[i]).item():.3g}): {R[i].tolist()}")
+    return cams
 
 
 def distort_normalized(xy: Tensor, dist: Tensor) -> Tensor:

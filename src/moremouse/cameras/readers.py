@@ -1,5 +1,7 @@
 """Readers for real calibrations: DANNCE / Label3D (``label3d_dannce.mat``, ``cameras.json``)
-and anipose / aniposelib (``calibration.toml``). All return :class:`Cameras` in OpenCV convention.
+and anipose / aniposelib (``calibration.toml``). All return :class:`Cameras` in OpenCV convention,
+checked where they are read (:func:`moremouse.cameras.camera.check_calibration`: finite values, focal
+lengths > 0, a non-singular K, a rotation R), so a bad calibration is one error line before any work.
 
 DANNCE stores MATLAB row-vector matrices: ``X_cam = X @ r + t``, ``[u v 1] = [xd yd 1] @ K``.
 So R = rᵀ and K = Kᵀ (K keeps DANNCE's non-zero skew).
@@ -15,7 +17,7 @@ import torch
 
 from ..errors import InputError
 from ..utils.files import existing_file, read_json, read_toml
-from .camera import Cameras
+from .camera import Cameras, check_calibration
 
 #: Raw markerless_mouse_1 video size.
 DANNCE_SIZE = (1152, 1024)
@@ -58,7 +60,7 @@ def read_dannce_mat(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras
     except (KeyError, IndexError, ValueError) as exc:
         raise InputError(f"{path}: not a Label3D/DANNCE calibration (need 'params' with K, r, t, "
                          f"RDistort, TDistort and 'camnames'): {exc}") from exc
-    return _dannce_cameras(entries, size[0], size[1], dtype)
+    return check_calibration(_dannce_cameras(entries, size[0], size[1], dtype), path)
 
 
 def read_dannce_json(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Cameras:
@@ -70,7 +72,7 @@ def read_dannce_json(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Camera
                     "RDistort": c["RDistort"], "TDistort": c["TDistort"]} for c in d["cameras"]]
     except (KeyError, TypeError) as exc:
         raise InputError(f"{path}: expected 'cameras' with K_matlab, r_matlab, t, RDistort, TDistort: {exc}") from exc
-    return _dannce_cameras(entries, size[0], size[1], dtype)
+    return check_calibration(_dannce_cameras(entries, size[0], size[1], dtype), path)
 
 
 def rodrigues(rvec: np.ndarray) -> np.ndarray:
@@ -106,8 +108,9 @@ def read_anipose_toml(path: str, dtype=torch.float32) -> Cameras:
         names = [str(c.get("name", f"cam{i}")) for i, c in enumerate(cams)]
     except (KeyError, ValueError) as exc:
         raise InputError(f"{path}: malformed anipose calibration: {exc}") from exc
-    return Cameras(torch.tensor(K, dtype=dtype), torch.tensor(R, dtype=dtype), torch.tensor(t, dtype=dtype),
-                   w, h, torch.tensor(dist, dtype=dtype), names, near=1.0, far=1.0e5)
+    return check_calibration(Cameras(torch.tensor(K, dtype=dtype), torch.tensor(R, dtype=dtype),
+                                     torch.tensor(t, dtype=dtype), w, h, torch.tensor(dist, dtype=dtype), names,
+                                     near=1.0, far=1.0e5), path)
 
 
 def read_cameras(path: str, size: Optional[Sequence[int]] = None, dtype=torch.float32) -> Cameras:

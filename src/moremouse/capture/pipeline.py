@@ -11,6 +11,7 @@ import torch
 
 from ..errors import ConfigError
 from ..registry import build_from_cfg
+from ..utils.output_folders import FolderLock
 from .loader import CaptureSequence
 from .preview import write_preview
 from .synth import arena_center, capture_cameras, render_capture, shift_poses
@@ -39,6 +40,12 @@ def run_capture(cfg: dict, out: os.PathLike, on_frame: Optional[Callable[[int], 
     if len(bg) != 3 or not all(0.0 <= x <= 1.0 for x in bg):
         raise ConfigError(f"background must be 3 numbers in [0, 1], got {cfg.get('background')}")
     ensure_writable_dir(out)  # fail before the expensive set-up
+    # one capture at a time writes ``out`` (its temp-file sweep would remove a live run's files)
+    with FolderLock(out, "moremouse-capture", "capture output folder"):
+        return _capture(cfg, out, T, bg, on_frame)
+
+
+def _capture(cfg: dict, out: os.PathLike, T: int, bg: list, on_frame) -> Dict[str, object]:
     cams = capture_cameras(cfg.get("calibration"), cfg.get("image_size"), cfg.get("calibration_size"),
                            bool(cfg.get("keep_distortion", True)))
     offset = _offset(cfg, cams)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
@@ -18,7 +17,7 @@ import torch
 
 from ..cameras import Cameras
 from ..errors import ConfigError, RunDirError
-from ..utils.output_folders import canonical, differing_keys, refuse_other_settings
+from ..utils.output_folders import canonical, differing_keys, refuse_other_settings, writable_folder
 from .layout import (FORMAT_NAME, FORMAT_VERSION, CaptureLayout, frame_ranges, read_json, touch_marker,
                      write_json, write_npz, write_png)
 
@@ -31,16 +30,9 @@ _canon = canonical
 
 
 def ensure_writable_dir(root: os.PathLike) -> Path:
-    """Create ``root`` and check that files can be created in it (clear error otherwise)."""
-    root = Path(root)
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write_probe.", dir=root)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise ConfigError(f"capture output folder {root} is not writable: {exc.strerror or exc}") from exc
-    return root
+    """Create ``root`` and check that files can be created in it (clear error otherwise:
+    :func:`moremouse.utils.output_folders.writable_folder`)."""
+    return writable_folder(root, "capture output folder", create=True)
 
 
 class CaptureWriter:

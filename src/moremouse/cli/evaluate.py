@@ -17,11 +17,13 @@ from typing import Any, Dict, Optional
 from omegaconf import DictConfig
 
 from ..errors import ConfigError, InputNotFoundError
-from ..utils.output_folders import refuse_nonempty
-from ._hydra import hydra_entry, resolve_ckpt
 from ..utils.config_checks import check_config
+from ..utils.output_folders import lock_output_folder, refuse_nonempty, writable_folder
+from ._hydra import hydra_entry, resolve_ckpt
 
 log = logging.getLogger("moremouse.eval")
+#: how the messages name the output folder
+OUT_WHAT = "evaluation output folder (out=)"
 
 
 def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
@@ -47,6 +49,16 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
 
 
 def run(cfg: DictConfig) -> Dict[str, Any]:
+    check_config(cfg, ("data", "eval"))  # types and sizes before any work
+    out, overwrite = Path(cfg.get("out") or cfg.paths.output_dir).expanduser(), bool(cfg.get("overwrite", False))
+    refuse_nonempty(writable_folder(out, OUT_WHAT), overwrite, "evaluation output")  # before touching it
+    # one evaluation at a time writes ``out``; the emptiness check again, under the lock
+    with lock_output_folder(out, "moremouse-eval", OUT_WHAT):
+        refuse_nonempty(out, overwrite, "evaluation output")
+        return _evaluate(cfg, out)
+
+
+def _evaluate(cfg: DictConfig, out: Path) -> Dict[str, Any]:
     import torch
 
     from ..baselines import scene_context
@@ -54,9 +66,6 @@ def run(cfg: DictConfig) -> Dict[str, Any]:
     from ..data.shards import read_manifest
     from ..evaluation import EvalConfig, evaluate_methods, write_evaluation
 
-    check_config(cfg, ("data", "eval"))  # types and sizes before any work
-    out = refuse_nonempty(Path(cfg.get("out") or cfg.paths.output_dir), bool(cfg.get("overwrite", False)),
-                          "evaluation output")
     if cfg.get("data_root"):
         root = Path(cfg.data_root)
         if not (root / "manifest.json").is_file():

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import logging
 import os
-import socket
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional
@@ -28,12 +26,11 @@ from typing import Any, Callable, Dict, List, Mapping, Optional
 from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError, InputNotFoundError, RunDirError
-from ..utils.paths import atomic_path
 from ..utils.config_checks import check_config
+from ..utils.output_folders import LOCK_NAME, FolderLock, writable_folder
+from ..utils.paths import atomic_path
 
 log = logging.getLogger("moremouse.train")
-
-LOCK_NAME = ".lock"
 #: checkpoint hyper-parameters that are not settings of the run (paths inside the run folder)
 IGNORED_HPARAMS = ("visuals",)
 TRAIN_GROUPS = ("train", "data", "eval")
@@ -47,46 +44,13 @@ def is_global_zero() -> bool:
     return os.environ.get("NODE_RANK", "0") in ("", "0")
 
 
-class RunLock:
-    """Exclusive ``flock`` on ``<run_dir>/.lock`` for as long as this object is open."""
+class RunLock(FolderLock):
+    """Exclusive ``flock`` on ``<run_dir>/.lock`` (:class:`moremouse.utils.output_folders.FolderLock`)
+    for as long as this object is open."""
 
     def __init__(self, run_dir: Path) -> None:
-        self.path = Path(run_dir) / LOCK_NAME
-        self._fh = None
-
-    def acquire(self) -> "RunLock":
-        try:
-            import fcntl
-        except ImportError:  # no flock on this platform: run without the guard
-            log.warning("no fcntl: the run folder %s is not locked", self.path.parent)
-            return self
-        fh = open(self.path, "a+")
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            fh.close()
-            raise RunDirError(f"run directory {self.path.parent} is in use by another moremouse-train ({holder}): "
-                              "wait for it to finish, or train into another folder (hydra.run.dir=...)") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
-        fh.flush()
-        self._fh = fh
-        return self
-
-    def release(self) -> None:
-        if self._fh is not None:
-            self._fh.close()  # closing the file drops the lock
-            self._fh = None
-
-    @property
-    def held(self) -> bool:
-        return self._fh is not None
-
-    def __del__(self) -> None:
-        self.release()
+        super().__init__(run_dir, "moremouse-train", "run directory",
+                         "wait for it to finish, or train into another folder (hydra.run.dir=...)")
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:
@@ -203,7 +167,7 @@ def open_run(cfg: DictConfig, resolve: Callable[[DictConfig], Path] = resolve_ru
     run_dir = resolve(cfg)
     if not is_global_zero():
         return OpenRun(run_dir, None)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    writable_folder(run_dir, "run directory", create=True)
     lock = RunLock(run_dir).acquire()
     try:
         resolve(cfg)  # again, under the lock: another run may have written checkpoints meanwhile

@@ -60,11 +60,13 @@ class CameraConfig:
     subject_height_mm: float = 30.0
 
     def __post_init__(self) -> None:
+        from dataclasses import asdict
+
+        from ..utils.config_checks import check_config
+
         if self.focal not in FOCAL_MODES:
             raise ConfigError(f"camera.focal must be one of {FOCAL_MODES}, got {self.focal!r}")
-        if self.radius <= 0 or self.object_extent <= 0 or not 0 < self.fov_deg < 180:
-            raise ConfigError(f"camera.radius and camera.object_extent must be > 0 and camera.fov_deg in (0, 180); "
-                              f"got {self.radius}, {self.object_extent}, {self.fov_deg}")
+        check_config({"camera": asdict(self)}, ["reconstruct"])  # ranges: moremouse.utils.config_checks
         if self.calibration and not self.view:
             raise ConfigError("camera.calibration needs camera.view (the camera's name in the cameras file)")
 

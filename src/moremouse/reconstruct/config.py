@@ -66,15 +66,27 @@ class ReconstructConfig:
 
     NODES = {"preprocess": PreprocessConfig, "segmenter": SegmenterConfig, "camera": CameraConfig,
              "mesh": MeshConfig, "views": ViewsConfig}
+    #: top-level keys of configs/reconstruct.yaml that are not settings of the run
+    HYDRA_KEYS = ("paths", "task_name", "ckpt", "hydra")
+
+    def __post_init__(self) -> None:
+        from ..utils.config_checks import check_config
+
+        top = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in self.NODES}
+        check_config(top, ["reconstruct"])  # stride, max_frames, flags: moremouse.utils.config_checks
 
     @classmethod
     def from_any(cls, cfg: Any) -> "ReconstructConfig":
-        """From a DictConfig / dict with the keys of this class (other keys are ignored: the Hydra
-        tree also holds ``paths``, ``hydra`` and ``task_name``)."""
+        """From a DictConfig / dict with the keys of this class (and the Hydra tree's own ``paths``,
+        ``hydra``, ``task_name``, ``ckpt``: ignored); any other key is refused in one line."""
         from ..utils.config import plain_dict
 
         d = plain_dict(cfg)
         top = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - top - set(cls.HYDRA_KEYS))
+        if unknown:
+            raise ConfigError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} for "
+                              f"moremouse-reconstruct; known: {', '.join(sorted(top))}")
         kw = {k: v for k, v in d.items() if k in top and k not in cls.NODES}
         for name, node_cls in cls.NODES.items():
             kw[name] = _build(node_cls, d.get(name), name)

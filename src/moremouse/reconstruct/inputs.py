@@ -55,6 +55,26 @@ def _to_uint8(a: np.ndarray) -> np.ndarray:
     return (np.clip(a.astype(np.float64) / top, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
+def _image_error(what: str, path: Path, exc: BaseException) -> InputError:
+    """The one-line error of an image that cannot be read (a decompression bomb: its size)."""
+    from PIL import Image
+
+    if isinstance(exc, Image.DecompressionBombError):
+        return InputError(f"{what} {path} is too large to read safely ({' '.join(str(exc).split())}); resize it "
+                          f"below {Image.MAX_IMAGE_PIXELS * 2} pixels")
+    return InputError(f"cannot read {what} {path}: {_sentences(str(exc))}")
+
+
+def _sentences(text: str, limit: int = 300) -> str:
+    """``text`` on one line, cut at a sentence or word end (never mid-word) when longer than ``limit``."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    cut = text[:limit]
+    end = max(cut.rfind(". "), cut.rfind("; "))
+    return (cut[:end + 1] if end > limit // 3 else cut.rsplit(" ", 1)[0] + " ...").strip()
+
+
 def read_image(path: Path) -> Tuple[np.ndarray, Optional[np.ndarray], Dict[str, str]]:
     """(rgb (H,W,3) uint8, alpha (H,W) float32 or None, notes) of an image file (see module doc)."""
     from PIL import Image, ImageOps, UnidentifiedImageError
@@ -63,8 +83,8 @@ def read_image(path: Path) -> Tuple[np.ndarray, Optional[np.ndarray], Dict[str, 
         with Image.open(path) as im:
             im = ImageOps.exif_transpose(im)
             im.load()
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as exc:
-        raise InputError(f"cannot read image {path}: {' '.join(str(exc).split())[:200]}") from None
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+        raise _image_error("image", path, exc) from None
     notes = {"mode": im.mode}
     if im.mode in ("P", "PA", "LA"):
         im = im.convert("RGBA")
@@ -93,8 +113,8 @@ def read_mask(path: Path) -> np.ndarray:
                 a = np.asarray(im.getchannel("A"))
             else:
                 a = np.asarray(im if im.mode in ("I", "I;16", "F", "1") else im.convert("L"))
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as exc:
-        raise InputError(f"cannot read mask {path}: {' '.join(str(exc).split())[:200]}") from None
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+        raise _image_error("mask", path, exc) from None
     if a.dtype == np.uint8 and a.max(initial=0) == 1:
         a = a * 255
     return _to_uint8(a).astype(np.float32) / 255.0
@@ -122,8 +142,9 @@ class InputSet:
         if not input:
             raise ConfigError("give input=PATH: an image, a folder of images, or a video")
         self.path = Path(input).expanduser()
-        if int(stride) < 1 or (max_frames is not None and int(max_frames) < 1):
-            raise ConfigError(f"frames.stride must be >= 1 and frames.max >= 1 or null, got {stride}, {max_frames}")
+        from ..utils.config_checks import check_config
+
+        check_config({"stride": stride, "max_frames": max_frames}, ["reconstruct"])
         self.stride, self.max_frames = int(stride), None if max_frames is None else int(max_frames)
         if not self.path.exists():
             raise InputNotFoundError(f"input not found: {self.path}")
@@ -175,6 +196,30 @@ class InputSet:
                 continue
 
 
+#: lines of ffmpeg's start-up banner (version, build, configuration, library versions)
+_FFMPEG_BANNER = ("ffmpeg version", "built with", "configuration:", "lib", "copyright")
+
+
+def video_error_reason(exc: BaseException) -> str:
+    """Why a video could not be decoded, in whole sentences: imageio's own explanation, then
+    ffmpeg's last error line, without ffmpeg's banner (version, build flags, library versions)."""
+    import re
+
+    text = str(exc)
+    head, _, tail = text.partition("=== stderr ===")
+    reason = _sentences(head.strip().rstrip(":"))
+    errors = []
+    for line in tail.splitlines():
+        line = re.sub(r"^\[[^\]]*@ 0x[0-9a-f]+\]\s*", "", line.strip())
+        if line and not line.lower().startswith(_FFMPEG_BANNER):
+            errors.append(line)
+    last = next((ln for ln in reversed(errors) if re.search(r"error|invalid|not found|no such|unsupported", ln, re.I)),
+                errors[-1] if errors else "")
+    if last and last.lower() not in reason.lower():
+        reason = f"{reason.rstrip('.')}; ffmpeg: {_sentences(last, 200)}" if reason else f"ffmpeg: {_sentences(last, 200)}"
+    return reason or type(exc).__name__
+
+
 def iter_video(path: Path) -> Iterator[np.ndarray]:
     """Decoded frames (H,W,3) uint8 RGB of a video; InputError when it cannot be opened or decoded."""
     import imageio.v3 as iio
@@ -184,8 +229,12 @@ def iter_video(path: Path) -> Iterator[np.ndarray]:
             f = np.asarray(frame)
             yield np.repeat(f[..., None], 3, -1) if f.ndim == 2 else np.ascontiguousarray(f[..., :3])
     except (OSError, ValueError, RuntimeError, IndexError) as exc:
-        raise InputError(f"cannot decode video {path}: {' '.join(str(exc).split())[:200]} "
-                         "(video decoding needs the imageio-ffmpeg package)") from None
+        try:
+            import imageio_ffmpeg  # noqa: F401
+            hint = ""
+        except ImportError:
+            hint = " (video decoding needs the imageio-ffmpeg package: pip install imageio-ffmpeg)"
+        raise InputError(f"cannot decode video {path}: {video_error_reason(exc)}{hint}") from None
 
 
 def video_length(path: Path) -> Optional[int]:

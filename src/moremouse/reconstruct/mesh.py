@@ -26,7 +26,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..errors import ConfigError
 from ..utils.paths import atomic_path
 
 #: z-up (scene) to y-up (glTF): (x, y, z) -> (x, z, -y)
@@ -45,11 +44,11 @@ class MeshConfig:
     dmtet_resolution: Optional[int] = None  # DMTet checkpoints: tet grid resolution (null = the renderer's)
 
     def __post_init__(self) -> None:
-        if self.resolution < 8 or (self.coarse is not None and self.coarse < 4) or self.chunk < 1:
-            raise ConfigError(f"mesh.resolution must be >= 8, mesh.coarse >= 4 or null, mesh.chunk >= 1; got "
-                              f"{self.resolution}, {self.coarse}, {self.chunk}")
-        if self.level <= 0:
-            raise ConfigError(f"mesh.level is a density (σ > 0), got {self.level}")
+        from dataclasses import asdict
+
+        from ..utils.config_checks import check_config
+
+        check_config({"mesh": asdict(self)}, ["reconstruct"])  # ranges (NaN included): moremouse.utils.config_checks
 
 
 @dataclass

@@ -17,19 +17,34 @@ from .config import ReconstructConfig
 from .inputs import Frame, InputSet
 from .masks import MaskSource
 from .pipeline import EmptyMeshError, FramePipeline, Timer
+from ..utils.output_folders import lock_output_folder, writable_folder
+from .camera import load_calibration
 from .runs import (FRAME_JSON, RUN_FORMAT, claim_out, finished_record, frame_folder, frames_summary,
                    network_fingerprint, sweep_partials, write_json)
 
 log = logging.getLogger("moremouse.reconstruct")
+#: how the messages name the output folder
+OUT_WHAT = "reconstruction folder (out=)"
 #: keys of run.json that must match for a rerun to resume into the same ``out``
 RECORD_KEYS = ("format", "network", "input", "settings")
 
 
 def _device(name: str) -> str:
+    """``name`` when it is a device this machine has (``cpu``, ``cuda``, ``cuda:N``), else one line."""
     import torch
 
-    if str(name).startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={name} but CUDA is not available here; use device=cpu")
+    try:
+        dev = torch.device(str(name))
+    except (RuntimeError, TypeError, ValueError):
+        dev = None
+    if dev is None or dev.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device must be cpu, cuda or cuda:N, got {name!r}")
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device={name} but CUDA is not available here; use device=cpu")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError(f"device={name} but this machine has {torch.cuda.device_count()} CUDA device(s) "
+                              f"(cuda:0 .. cuda:{torch.cuda.device_count() - 1})")
     return str(name)
 
 
@@ -60,8 +75,11 @@ class Run:
             raise ConfigError("give out=DIR for the reconstructions")
         self.cfg, self.out = cfg, Path(cfg.out).expanduser()
         _refuse_assets(self.out)
+        writable_folder(self.out, OUT_WHAT)  # a file, or a folder nobody may write: before any work
         cfg.device = _device(cfg.device)
         self.inputs = InputSet(cfg.input, cfg.pattern, cfg.stride, cfg.max_frames)
+        if cfg.camera.calibration:  # read (and checked: finite, non-singular K) once, before any frame
+            load_calibration(cfg.camera.calibration, cfg.camera.view)
         self.net = (net if net is not None else load_checkpoint_network(cfg.ckpt_path)).to(cfg.device).eval()
         pre = RealFrameConfig(input_fraction=cfg.preprocess.input_fraction, input_size=cfg.preprocess.input_size)
         self.settings = preprocess_settings(self.net, pre, cfg.ckpt_path)
@@ -105,11 +123,16 @@ class Run:
                                               "summary": frames_summary(self.records)})
 
     def __call__(self) -> Dict[str, Any]:
+        # one run at a time writes ``out`` (a second is refused in one line and never sweeps our partials)
+        with lock_output_folder(self.out, "moremouse-reconstruct", OUT_WHAT):
+            self.masks.prepare()
+            resumed = claim_out(self.out, self.record, RECORD_KEYS)
+            sweep_partials(self.out)
+            return self._frames(resumed)
+
+    def _frames(self, resumed: bool) -> Dict[str, Any]:
         from tqdm import tqdm
 
-        self.masks.prepare()
-        resumed = claim_out(self.out, self.record, RECORD_KEYS)
-        sweep_partials(self.out)
         bar = tqdm(total=self.inputs.total, desc="reconstruct", unit="frame", disable=not self.cfg.progress)
         frames = iter(self.inputs)
         while True:

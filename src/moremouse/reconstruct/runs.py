@@ -2,6 +2,7 @@
 
 Layout::
 
+    OUT/.lock                 held (flock) by the run writing this folder: a second run is refused
     OUT/run.json              what made this folder: network fingerprint, input, output settings
     OUT/frames.json           every frame of the last run: status, reason, timings (rewritten after each frame)
     OUT/<frame>/frame.json    a finished frame's record (its presence marks the frame complete)
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 from ..errors import RunDirError
+from ..utils.output_folders import LOCK_NAME
 from ..utils.paths import atomic_path
 
 RUN_FORMAT = "moremouse-reconstruct/1"
@@ -77,7 +79,7 @@ def claim_out(out: Path, record: Dict[str, Any], keys: Sequence[str]) -> bool:
             raise RunDirError(f"out={out} holds a reconstruction with another checkpoint or settings (differs in: "
                               f"{', '.join(diff[:8])}); choose another out= or remove that folder")
         return True
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
         raise RunDirError(f"out={out} is not empty and is not a moremouse-reconstruct folder (no run.json); "
                           "choose another out=")
     out.mkdir(parents=True, exist_ok=True)
@@ -115,13 +117,29 @@ def frame_folder(out: Path, name: str) -> Iterator[Path]:
             shutil.rmtree(tmp)
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
 def sweep_partials(out: Path) -> int:
-    """Remove ``.<frame>.partial-*`` folders left by killed runs; returns how many."""
+    """Remove ``.<frame>.partial-<pid>`` folders left by killed runs; returns how many. A partial
+    folder whose process is alive (and is not this one) is never removed: it is another run's
+    frame in progress (the runner also holds ``out``'s lock, so no other run can be writing)."""
     n = 0
     for p in Path(out).glob(".*.partial-*"):
-        if p.is_dir():
-            shutil.rmtree(p)
-            n += 1
+        if not p.is_dir():
+            continue
+        pid = p.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and _pid_alive(int(pid)):
+            continue
+        shutil.rmtree(p)
+        n += 1
     return n
 
 

@@ -9,6 +9,9 @@ Protocol of a :class:`Segmenter` (numpy in, numpy out, no torch):
 2. ``seg(image)`` with one (H,W,3) uint8 RGB frame returns its mask, (H,W) float32 in [0,1]
    (foreground = the animal). A frame in which nothing is found may return an empty mask (the
    runner records the frame as failed) or raise :class:`moremouse.errors.InputError`.
+3. A frame's mask depends on that frame only (and, for ``needs_sequence`` segmenters, on what
+   ``fit`` saw): a segmenter that draws random numbers seeds its generator on every call, and
+   carries no state from one frame to the next (a resumed run gives the masks of an uninterrupted one).
 
 Built-ins need no downloaded weights: ``median_background`` and ``mog2`` (background models of a
 fixed-camera video or folder) and ``grabcut`` (one image: OpenCV GrabCut seeded by a box or by the
@@ -240,11 +243,16 @@ class GrabCutSegmenter(Segmenter):
     by ``expand`` (and ``up`` upwards) probable background, everything outside it background; with
     ``dark_probable`` the animal-coloured pixels of the box start as probable foreground instead.
     Images whose longer side exceeds ``max_side`` are segmented at that size and the mask resized back.
+
+    Deterministic per frame: GrabCut's colour models start from k-means on OpenCV's global random
+    generator, so without a reset a frame's mask would depend on the frames segmented before it (a
+    resumed folder differed from an uninterrupted run). Every call seeds that generator with ``seed``
+    (``cv2.setRNGSeed``) first: one image gives one mask, whatever came before.
     """
 
     def __init__(self, box: Optional[Sequence[float]] = None, prior: str = "dark", iterations: int = 5,
                  expand: float = 0.35, up: float = 1.0, dark_probable: bool = False, max_side: int = 512,
-                 open_px: int = 1):
+                 open_px: int = 1, seed: int = 0):
         if box is not None and len(box) != 4:
             raise ConfigError(f"grabcut box must be [x0, y0, x1, y1] in pixels, got {list(box)}")
         if prior not in ("dark", "light"):
@@ -252,6 +260,9 @@ class GrabCutSegmenter(Segmenter):
         self.box = None if box is None else [float(v) for v in box]
         self.prior, self.iterations, self.expand, self.up = prior, int(iterations), float(expand), float(up)
         self.dark_probable, self.max_side, self.open_px = bool(dark_probable), int(max_side), int(open_px)
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 31:
+            raise ConfigError(f"grabcut seed must be an integer in [0, 2^31), got {seed!r}")
+        self.seed = seed
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         import cv2
@@ -297,6 +308,7 @@ class GrabCutSegmenter(Segmenter):
 
         gc, seeds = self._initial_labels(img, scale)
         bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+        cv2.setRNGSeed(self.seed)  # GrabCut's k-means initialisation draws from OpenCV's global generator
         cv2.grabCut(img[..., ::-1].copy(), gc, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
         fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
         if self.open_px > 0:

@@ -40,10 +40,11 @@ class ViewsConfig:
     turntable_resolution: int = 256
 
     def __post_init__(self) -> None:
-        if self.resolution < 8 or self.turntable_resolution < 16 or self.turntable_frames < 1 or self.turntable_fps < 1:
-            raise ConfigError("views.resolution must be >= 8, views.turntable_resolution >= 16, turntable_frames "
-                              f"and turntable_fps >= 1; got {self.resolution}, {self.turntable_resolution}, "
-                              f"{self.turntable_frames}, {self.turntable_fps}")
+        from dataclasses import asdict
+
+        from ..utils.config_checks import check_config
+
+        check_config({"views": asdict(self)}, ["reconstruct"])  # ranges: moremouse.utils.config_checks
         if self.turntable_resolution % 2:
             raise ConfigError(f"views.turntable_resolution must be even (H.264), got {self.turntable_resolution}")
 

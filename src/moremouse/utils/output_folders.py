@@ -1,7 +1,12 @@
 """Output folders that must not be mixed or silently replaced.
 
-Two rules, shared by the commands:
+Rules shared by the commands:
 
+* every output path is checked before any work: a folder must be creatable and writable, a file
+  must not be a folder and its folder must be writable (:func:`writable_folder`,
+  :func:`writable_file`); an existing output file is refused unless the user asks to overwrite;
+* one command at a time writes an output folder: :class:`FolderLock` (``flock`` on
+  ``<folder>/.lock``, dropped by the OS when the holder exits or is killed);
 * a resumable output (a capture folder, a dense-view dataset root) records the settings it was
   made with; resuming it with other settings is refused, naming the keys that differ
   (:func:`claim_settings`, :func:`refuse_other_settings`);
@@ -12,13 +17,132 @@ Two rules, shared by the commands:
 from __future__ import annotations
 
 import json
+import logging
 import os
+import socket
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Iterable, List, Mapping, Optional, Sequence
 
 from ..errors import InputError, RunDirError
 from .paths import current_umask
+
+log = logging.getLogger("moremouse")
+
+#: the lock file every command holds in the output folder it writes
+LOCK_NAME = ".lock"
+
+
+def _probe_write(folder: Path) -> Optional[str]:
+    """None when a file can be created in the existing folder ``folder``, else why not (a real
+    create-and-remove: permission bits say nothing for root, read-only mounts or quotas)."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write_probe.", dir=folder)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+def writable_folder(folder: os.PathLike, what: str, create: bool = False) -> Path:
+    """``folder`` (``~`` expanded) when files can be written in it: it is a folder, or does not
+    exist yet and every existing folder above it lets it be created. Otherwise :class:`RunDirError`
+    ``<what> <folder> is not writable (<why>)``. Nothing is created unless ``create``."""
+    folder = Path(folder).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise RunDirError(f"{what} {folder} is not writable (it is a file, not a folder)")
+    existing = folder
+    while not existing.exists():
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if existing != folder and not existing.is_dir():
+        raise RunDirError(f"{what} {folder} is not writable ({existing} is a file, not a folder)")
+    why = _probe_write(existing)
+    if why is not None:
+        raise RunDirError(f"{what} {folder} is not writable ({why} in {existing})")
+    if create:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirError(f"{what} {folder} is not writable ({exc.strerror or exc})") from None
+    return folder
+
+
+def writable_file(path: os.PathLike, what: str, overwrite: bool = True, flag: str = "overwrite=true") -> Path:
+    """``path`` (``~`` expanded) when it can be written: not a folder, its folder writable
+    (:func:`writable_folder`) and, unless ``overwrite``, not there yet. Nothing is created."""
+    path = Path(path).expanduser()
+    if path.is_dir():
+        raise RunDirError(f"{what} {path} is a folder; give a file name")
+    writable_folder(path.parent, f"the folder of {what}")
+    if path.exists() and not overwrite:
+        raise RunDirError(f"{what} {path} already exists; writing it would replace it: choose another name, "
+                          f"or pass {flag}")
+    return path
+
+
+class FolderLock:
+    """Exclusive ``flock`` on ``<folder>/.lock`` for as long as this object is open: one command at
+    a time writes ``folder``. The OS drops the lock when the holder exits or is killed, so a crash
+    never leaves a stale lock. A second holder is refused with one :class:`RunDirError` naming the
+    process that holds the folder; ``command`` and ``hint`` finish that line."""
+
+    def __init__(self, folder: os.PathLike, command: str = "moremouse command", what: str = "output folder",
+                 hint: str = "wait for it to finish, or choose another folder") -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK_NAME
+        self.command, self.what, self.hint = command, what, hint
+        self._fh = None
+
+    def acquire(self) -> "FolderLock":
+        try:
+            import fcntl
+        except ImportError:  # no flock on this platform: run without the guard
+            log.warning("no fcntl: the %s %s is not locked", self.what, self.folder)
+            return self
+        fh = open(self.path, "a+")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise RunDirError(f"{self.what} {self.folder} is in use by another {self.command} ({holder}): "
+                              f"{self.hint}") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        fh.flush()
+        self._fh = fh
+        return self
+
+    def release(self) -> None:
+        if self._fh is not None:
+            self._fh.close()  # closing the file drops the lock
+            self._fh = None
+
+    @property
+    def held(self) -> bool:
+        return self._fh is not None
+
+    def __enter__(self) -> "FolderLock":
+        return self if self.held else self.acquire()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        self.release()
+
+
+def lock_output_folder(folder: os.PathLike, command: str, what: str = "output folder") -> FolderLock:
+    """Check that ``folder`` is writable (:func:`writable_folder`), create it and take its
+    :class:`FolderLock`: the one way a command claims the folder it writes."""
+    folder = writable_folder(folder, what, create=True)
+    return FolderLock(folder, command, what).acquire()
 
 
 def canonical(obj: Any) -> str:
@@ -84,9 +208,10 @@ def claim_settings(path: os.PathLike, settings: Mapping[str, Any], what: str, ro
 
 
 def refuse_nonempty(folder: os.PathLike, overwrite: bool, what: str, flag: str = "overwrite=true",
-                    ignore: Iterable[str] = (".hydra",), ignore_suffixes: Iterable[str] = (".log",)) -> Path:
+                    ignore: Iterable[str] = (".hydra", LOCK_NAME), ignore_suffixes: Iterable[str] = (".log",)) -> Path:
     """``folder``, unless it already holds files and ``overwrite`` is false (then :class:`RunDirError`
-    naming a few of them). Hydra's own files (``ignore``, top-level ``*.log``) do not count."""
+    naming a few of them). Hydra's own files (``ignore``, top-level ``*.log``) and the folder's lock
+    do not count."""
     folder = Path(folder)
     if overwrite or not folder.is_dir():
         return folder
@@ -99,4 +224,5 @@ def refuse_nonempty(folder: os.PathLike, overwrite: bool, what: str, flag: str =
     return folder
 
 
-__all__ = ["canonical", "claim_settings", "differing_keys", "read_record", "refuse_nonempty", "refuse_other_settings"]
+__all__ = ["FolderLock", "LOCK_NAME", "canonical", "claim_settings", "differing_keys", "lock_output_folder",
+           "read_record", "refuse_nonempty", "refuse_other_settings", "writable_file", "writable_folder"]

@@ -67,11 +67,13 @@ def current_umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_path(path: os.PathLike, suffix: str = "") -> Iterator[Path]:
+def atomic_path(path: os.PathLike, suffix: str = "", replace: bool = True) -> Iterator[Path]:
     """Yield a temp path in the target's folder; rename onto ``path`` only if the block succeeds,
     so a crash never leaves a half-written file under the final name. The file gets the mode a
     plain ``open()`` would give it (``0o666`` less the umask), not ``mkstemp``'s private 0600, so
-    a group can share a data root."""
+    a group can share a data root. ``replace=False``: never replace an existing ``path`` (the
+    complete file is hard-linked into place; FileExistsError when ``path`` appeared meanwhile,
+    e.g. written by a concurrent run)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
@@ -80,7 +82,10 @@ def atomic_path(path: os.PathLike, suffix: str = "") -> Iterator[Path]:
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~current_umask())
-        os.replace(tmp_path, path)
+        if replace:
+            os.replace(tmp_path, path)
+        else:
+            os.link(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
