@@ -204,3 +204,84 @@ def test_registry_keys_cannot_name_import_paths(key):
     with pytest.raises(RegistryError, match="unknown rig"):
         build_from_cfg("rig", {"name": key})
     assert not {m for m in set(sys.modules) - before if m.split(".")[0] in ("os", "subprocess", "builtins")}
+
+
+# -- the hydra node cannot name code (issue #22 item 8) ---------------------------------------------------
+def _cli(command, *args, cwd):
+    import subprocess
+    import sys
+
+    env = dict(os.environ, OMP_NUM_THREADS="1", MOREMOUSE_CACHE=str(cwd / "cache"))
+    env.pop("HYDRA_FULL_ERROR", None)
+    return subprocess.run([sys.executable, "-c", f"from moremouse.cli.{command} import main; main()", *args],
+                          capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
+
+
+def _error_lines(r):
+    return [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+
+
+@pytest.mark.parametrize("command, extra", [("train", ["experiment=smoke", "final_eval=false"]),
+                                            ("reconstruct", ["input=none.png"])])
+@pytest.mark.parametrize("target, kwargs", [("builtins.open", {"file": "{victim}", "mode": "w"}),
+                                            ("os.makedirs", {"name": "{victim}"})])
+def test_hydra_callbacks_cannot_run_code_from_the_command_line(tmp_path, command, extra, target, kwargs):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    made = {k: v.format(victim=victim if target == "builtins.open" else tmp_path / "made") for k, v in kwargs.items()}
+    r = _cli(command, *extra, f"+hydra.callbacks.x._target_={target}",
+             *[f"+hydra.callbacks.x.{k}={v}" for k, v in made.items()], f"hydra.run.dir={tmp_path / 'run'}",
+             cwd=tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = _error_lines(r)
+    assert f"hydra.callbacks.x._target_={target}" in line and "only the project's own Hydra callbacks" in line
+    assert "Traceback" not in r.stderr
+    assert victim.read_text() == "precious" and not (tmp_path / "made").exists()
+    assert not (tmp_path / "run").exists()  # refused before Hydra made its run folder
+
+
+def test_a_shared_config_file_cannot_run_code_through_hydra(tmp_path):
+    """A colleague's config file (any config group on the search path) with a logging factory or a
+    callback: refused before Hydra configures logging or instantiates callbacks."""
+    shared = tmp_path / "shared_configs" / "shared"
+    shared.mkdir(parents=True)
+    (shared / "logfactory.yaml").write_text(
+        "# @package _global_\nhydra:\n  job_logging:\n    handlers:\n      x:\n"
+        f"        (): os.makedirs\n        name: {tmp_path / 'made'}\n")
+    (shared / "callback.yaml").write_text(
+        "# @package _global_\nhydra:\n  callbacks:\n    x:\n      _target_: builtins.open\n"
+        f"      file: {tmp_path / 'victim.txt'}\n      mode: w\n")
+    (tmp_path / "victim.txt").write_text("precious")
+    for option, expected in (("logfactory", "a logging factory ('()') names code to run"),
+                             ("callback", "hydra.callbacks.x._target_=builtins.open")):
+        r = _cli("evaluate", f"--config-dir={tmp_path / 'shared_configs'}", f"+shared={option}",
+                 f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+        assert r.returncode == 2, r.stderr[-2000:]
+        (line,) = _error_lines(r)
+        assert expected in line
+    assert (tmp_path / "victim.txt").read_text() == "precious" and not (tmp_path / "made").exists()
+
+
+def test_hydra_node_rules():
+    from omegaconf import OmegaConf
+
+    from moremouse.cli._hydra import hydra_node_problem
+
+    default = {"launcher": {"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"},
+               "sweeper": {"_target_": "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"},
+               "job_logging": {"handlers": {"file": {"class": "logging.FileHandler", "filename": "x.log"}}},
+               "callbacks": {}}
+    assert hydra_node_problem(OmegaConf.create(default)) is None
+    own = {**default, "callbacks": {"mine": {"_target_": "moremouse.some.Callback"}}}
+    assert hydra_node_problem(own) is not None  # the project ships none: refused by default
+    assert hydra_node_problem(own, allowed_callbacks=("moremouse.some.Callback",)) is None
+    for bad in ({**default, "launcher": {"_target_": "os.system"}},
+                {**default, "job": {"env_set": {"_target_": "os.system"}}},
+                {**default, "callbacks": {"mine": {"_target_": "moremouse.some.Callback",
+                                                   "arg": {"_target_": "os.system"}}}},
+                {**default, "job_logging": {"handlers": {"x": {"class": "builtins.open"}}}},
+                {**default, "hydra_logging": {"filters": {"x": {"()": "os.system"}}}}):
+        assert hydra_node_problem(OmegaConf.create(bad), ("moremouse.some.Callback",)) is not None, bad
+    # an interpolated target is judged by its value
+    sneaky = OmegaConf.create({**default, "t": "builtins.open", "callbacks": {"x": {"_target_": "${t}"}}})
+    assert "builtins.open" in hydra_node_problem(sneaky)

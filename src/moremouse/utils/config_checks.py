@@ -12,7 +12,15 @@ ignored): :data:`SCHEMAS` lists every key each fixed node may hold, its defaults
 group's YAML; the options of a component node (``{name: key, ...}``: the dense-view scene source
 and renderer here, every other component when it is built) are its constructor's keyword
 arguments (:func:`moremouse.registry.unknown_options`); ``trainer`` keys are ``lightning.Trainer``
-arguments.
+arguments; :data:`TOP_LEVEL` lists the top-level keys of ``moremouse-train`` (``+foo.bar=1`` is
+refused).
+
+Every numeric bound of the commands' configs lives here, in :data:`GROUPS` (sizes, upper limits
+that keep an allocation sane, finite numbers, angles): ``moremouse-train`` / ``-eval`` /
+``-render`` check their groups before any work, ``moremouse-reconstruct``'s dataclasses
+(:mod:`moremouse.reconstruct.config`), ``moremouse-embed`` and ``moremouse-fit-mesh`` check theirs
+with :func:`check_config` too. :func:`check_resolvable` turns an interpolation that cannot be
+resolved (``~model`` leaves ``${model.field.radius}`` dangling) into one line naming the key.
 """
 
 from __future__ import annotations
@@ -44,11 +52,15 @@ class Rule:
     hint: str = ""
 
 
+#: largest image side (pixels) of any render, input or tile: 8192² RGB float32 is already 0.8 GB
+MAX_PIXELS = 8192
+_PIXEL_HINT = "the side of an image in pixels"
+
 _DATA = (
     Rule("data.generation.num_frames", min=3, hint="the first and last thirds of the pose sequence are the "
                                                    "train and eval frames"),
     Rule("data.generation.seed"),
-    Rule("data.generation.resolution", min=1),
+    Rule("data.generation.resolution", min=1, max=MAX_PIXELS, hint=_PIXEL_HINT),
     Rule("data.generation.radius", "number", above=0),
     Rule("data.generation.fov_deg", "number", above=0, max=179),
     Rule("data.generation.train.max_frames", min=1, null=True),
@@ -67,17 +79,52 @@ _DATA = (
 
 _EVAL = (
     Rule("eval.max_scenes", min=1, null=True, hint="null evaluates every held-out frame"),
-    Rule("eval.hull_resolution", min=2),
+    Rule("eval.hull_resolution", min=2, max=1024),
     Rule("eval.hull_step", "number", above=0),
     Rule("eval.input_fraction", "number", above=0, max=1),
     Rule("eval.input_size", "size2", null=True),
     Rule("eval.seed"),
     Rule("eval.preview_scenes", min=0),
-    Rule("eval.resolution", min=1, null=True, hint="null scores at the stored views' size"),
+    Rule("eval.resolution", min=1, max=MAX_PIXELS, null=True, hint="null scores at the stored views' size"),
     Rule("eval.controls", "bool"),
     Rule("eval.embedding_scores", "bool"),
     Rule("eval.allow_random_lpips_trunk", "bool"),
 )
+
+#: sizes of the model's components (each rule applies when the component has that option)
+_MODEL_COMPONENTS = (
+    Rule("model.encoder.image_size", min=1, max=MAX_PIXELS),
+    Rule("model.encoder.patch_size", min=1),
+    Rule("model.encoder.dim", min=1),
+    Rule("model.encoder.depth", min=1),
+    Rule("model.encoder.heads", min=1),
+    Rule("model.decoder.plane_size", min=1),
+    Rule("model.decoder.channels", min=1),
+    Rule("model.decoder.num_layers", min=1),
+    Rule("model.decoder.num_heads", min=1),
+    Rule("model.decoder.head_dim", min=1),
+    Rule("model.decoder.cross_attention_dim", min=1),
+    Rule("model.decoder.out_channels", min=1),
+    Rule("model.decoder.upsample", min=1),
+    Rule("model.decoder.norm_groups", min=1),
+    Rule("model.field.radius", "number", above=0),
+    Rule("model.field.width", min=1),
+    Rule("model.field.trunk_layers", min=1),
+    Rule("model.field.head_layers", min=0),
+    Rule("model.field.hidden_layers", min=0),
+    Rule("model.field.embedding_channels", min=0),
+    Rule("model.renderer.radius", "number", above=0),
+    Rule("model.renderer.num_samples", min=1),
+    Rule("model.renderer.chunk_size", min=1),
+    Rule("model.renderer.density_bias", "number"),
+    Rule("model.renderer.grid_resolution", min=2, max=1024),
+    Rule("model.renderer.export_resolution", min=2, max=1024),
+)
+
+#: Lightning Trainer flags (a string such as ``maybe`` would be read as true)
+_TRAINER_FLAGS = tuple(Rule(f"trainer.{k}", "bool", null=True) for k in (
+    "enable_progress_bar", "enable_checkpointing", "enable_model_summary", "inference_mode",
+    "use_distributed_sampler", "detect_anomaly", "barebones", "sync_batchnorm", "benchmark"))
 
 _TRAIN = (
     Rule("seed"),
@@ -93,6 +140,8 @@ _TRAIN = (
     Rule("trainer.accumulate_grad_batches", min=1),
     Rule("trainer.gradient_clip_val", "number", min=0, null=True),
     Rule("trainer.num_nodes", min=1),
+    *_TRAINER_FLAGS,
+    Rule("trainer.deterministic", "bool", null=True, also=("warn",)),
     Rule("checkpoint.every_n_steps", min=1),
     Rule("checkpoint.keep", min=-1),
     Rule("optim.lr", "number", above=0),
@@ -100,11 +149,11 @@ _TRAIN = (
     Rule("optim.warmup_steps", min=0),
     Rule("optim.total_steps", min=1, null=True),
     Rule("optim.min_lr_ratio", "number", min=0, max=1),
-    Rule("model.render_resolution", min=1),
+    Rule("model.render_resolution", min=1, max=MAX_PIXELS),
     Rule("model.rays_per_view", min=1, null=True),
     Rule("model.patch_size", min=1, null=True),
     Rule("model.patch_stride", min=1),
-    Rule("model.renderer.num_samples", min=1),
+    *_MODEL_COMPONENTS,
 )
 
 _RENDER = (Rule("preview_scenes", min=0),)
@@ -115,7 +164,7 @@ _STAGE2 = tuple(Rule(f"stage2.{r.key}", r.kind, r.min, r.above, r.max, r.null, r
 
 #: the Gaussian avatar (system agam, configs/avatar/*.yaml, avatar_data in configs/experiment/agam*.yaml)
 _AVATAR = (
-    Rule("avatar.uv_resolution", min=2),
+    Rule("avatar.uv_resolution", min=2, max=MAX_PIXELS),
     Rule("avatar.depth", min=1),
     Rule("avatar.base_channels", min=1),
     Rule("avatar.style_dim", min=1),
@@ -126,8 +175,58 @@ _AVATAR = (
     Rule("avatar_data.num_frames", min=1, null=True),
 )
 
+#: ``moremouse-reconstruct`` (configs/reconstruct.yaml; checked by the dataclasses of moremouse.reconstruct)
+_RECONSTRUCT = (
+    Rule("stride", min=1),
+    Rule("max_frames", min=1, null=True),
+    Rule("turntable", "bool"),
+    Rule("progress", "bool"),
+    Rule("preprocess.input_fraction", "number", above=0, max=1, null=True),
+    Rule("preprocess.input_size", "size2", null=True),
+    Rule("preprocess.mask_input", "bool"),
+    Rule("camera.elevation_deg", "number", min=-90, max=90),
+    Rule("camera.azimuth_deg", "number"),
+    Rule("camera.radius", "number", above=0),
+    Rule("camera.fov_deg", "number", above=0, max=179),
+    Rule("camera.object_extent", "number", above=0),
+    Rule("camera.subject_height_mm", "number"),
+    Rule("mesh.resolution", min=8, max=1024, hint="the marching-cubes lattice per axis"),
+    Rule("mesh.coarse", min=4, max=1024, null=True),
+    Rule("mesh.level", "number", above=0, hint="the density σ of the surface"),
+    Rule("mesh.bound", "number", above=0, null=True),
+    Rule("mesh.chunk", min=1),
+    Rule("mesh.dmtet_resolution", min=2, max=1024, null=True),
+    Rule("views.resolution", min=8, max=MAX_PIXELS),
+    Rule("views.pad", min=0),
+    Rule("views.turntable_frames", min=1, max=3600),
+    Rule("views.turntable_elevation_deg", "number", min=-90, max=90),
+    Rule("views.turntable_fps", min=1, max=240),
+    Rule("views.turntable_resolution", min=16, max=MAX_PIXELS),
+)
+
+#: ``moremouse-embed`` (configs/embed.yaml)
+_EMBED = (
+    Rule("dim", min=1, hint="the embedding's dimension (the paper's colours use 3)"),
+    Rule("block", min=1),
+    Rule("mesh_scale", "number", above=0),
+    Rule("preview_size", min=16, max=MAX_PIXELS),
+    Rule("cache", "bool"),
+    Rule("geodesic.t_coef", "number", above=0),
+    Rule("loss.iterations", min=1),
+    Rule("loss.tol", "number", min=0),
+    Rule("colors.percentile", "number", min=0, max=49.9),
+)
+
+#: ``moremouse-fit-mesh`` (configs/fit_mesh.yaml)
+_FIT_MESH = (
+    Rule("mm_per_unit", "number", above=0),
+    Rule("warm_start", "bool"),
+    Rule("overwrite", "bool"),
+)  # the fit.* options: moremouse.body.fit_mesh.FitOptions
+
 #: rule groups by command
-GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER}
+GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER,
+                                       "reconstruct": _RECONSTRUCT, "embed": _EMBED, "fit_mesh": _FIT_MESH}
 GROUPS["train"] = GROUPS["train"] + _AVATAR
 
 _KIND_NAMES = {"int": "an integer", "number": "a number", "bool": "true or false",
@@ -262,6 +361,14 @@ _SCHEMA_GROUPS = {"data": [k for k in SCHEMAS if k.startswith("data")] + [k for 
 
 _SCHEMA_GROUPS["train"] += ["avatar", "avatar.loss", "avatar_data", "avatar_data.synthetic"]
 
+#: top-level keys of each command's config (``hydra`` is Hydra's own); a key not listed is refused
+TOP_LEVEL: Dict[str, Tuple[str, ...]] = {
+    # configs/train.yaml and its groups; avatar / avatar_data / holdout_camera: the AGAM experiments
+    "train": ("task_name", "experiment_name", "seed", "system", "fg_ray_fraction", "ckpt_path", "checkpoint",
+              "final_eval", "eval_baselines", "paths", "body", "pose_prior", "data", "model", "loss", "optim",
+              "trainer", "stage2", "eval", "logger", "avatar", "avatar_data", "holdout_camera", "hydra"),
+}
+
 #: Trainer arguments moremouse sets itself (build_trainer) or reads from another key
 _TRAINER_OWN = {"default_root_dir": "the run folder (hydra.run.dir)", "logger": "logger=csv|tensorboard|wandb|none",
                 "callbacks": "set by moremouse-train", "resume_from_checkpoint": "ckpt_path=..."}
@@ -325,9 +432,22 @@ def _check_loss_terms(cfg: Any, key: str) -> None:
             _refuse(f"{key}.{label}", unknown, list(known) + ["weight", "name"])
 
 
+def check_top_level(cfg: Any, command: str) -> None:
+    """Refuse a top-level key that ``command``'s config (:data:`TOP_LEVEL`) does not have."""
+    known = TOP_LEVEL[command]
+    keys = [str(k) for k in cfg.keys()] if cfg is not None else []
+    unknown = sorted(set(keys) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown top-level key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} (a typo, or "
+                          f"an override such as +{unknown[0]}=... that nothing reads); known: "
+                          f"{', '.join(sorted(set(known) - {'hydra'}))}")
+
+
 def check_keys(cfg: Any, groups: Iterable[str]) -> None:
     """Refuse keys that no schema of ``groups`` admits (one :class:`ConfigError` naming key and known keys)."""
     for group in groups:
+        if group in TOP_LEVEL and isinstance(cfg, DictConfig):
+            check_top_level(cfg, group)
         for key in _SCHEMA_GROUPS.get(group, ()):
             if key == "trainer":
                 _check_trainer(cfg)
@@ -369,10 +489,74 @@ def check_body_texture(cfg: Any) -> None:
                                      f"{', '.join(MAMMAL_UV_TEXTURES)}: a texture of the real-asset folder)")
 
 
+def _step_limits(cfg: Any) -> None:
+    """``trainer.max_steps=-1`` (no step limit) with ``max_epochs=-1`` (no epoch limit) would train
+    forever (the schedule's length overflows); the stage-2 trainer inherits unset limits."""
+    blocks = [("", None)]
+    s2 = _lookup(cfg, "stage2.enabled")
+    if s2 is not _ABSENT and s2:
+        blocks.append(("stage2.", ""))
+    for prefix, base in blocks:
+        limits = []
+        for key in ("max_steps", "max_epochs"):
+            v = _lookup(cfg, f"{prefix}trainer.{key}")
+            if v is _ABSENT and base is not None:
+                v = _lookup(cfg, f"{base}trainer.{key}")
+            limits.append(v)
+        steps, epochs = limits
+        if steps == -1 and epochs == -1:
+            raise ConfigError(f"{prefix}trainer.max_steps=-1 (no step limit) needs {prefix}trainer.max_epochs >= 1 "
+                              "(or null: Lightning's 1000 epochs), got -1 (no epoch limit either): the run would "
+                              "never end")
+
+
+def check_resolvable(cfg: Any, skip: Iterable[str] = ("hydra",)) -> None:
+    """Resolve every interpolation of ``cfg`` (a DictConfig; top-level ``skip`` nodes aside); the first
+    that names a key that is not there (a group deleted with ``~``, a misspelt key) is one
+    :class:`ConfigError` naming the key that holds it. Other resolver failures (``${hydra:...}``
+    outside a Hydra run) are left to whoever reads the value."""
+    if not isinstance(cfg, DictConfig):
+        return
+    from omegaconf.errors import InterpolationKeyError, InterpolationToMissingValueError, OmegaConfBaseException
+
+    for key in cfg.keys():
+        if key in skip:
+            continue
+        try:
+            value = cfg[key]
+            if OmegaConf.is_config(value):
+                OmegaConf.to_container(value, resolve=True)
+        except (InterpolationKeyError, InterpolationToMissingValueError) as exc:
+            where = getattr(exc, "full_key", None) or key
+            raise ConfigError(f"{where}: {str(exc).splitlines()[0]} (a group removed with ~, or a misspelt "
+                              "interpolation: restore the group or set the key)") from None
+        except (OmegaConfBaseException, ValueError):
+            continue
+
+
+#: config nodes each command cannot run without (``~model`` would otherwise fail deep in the code)
+REQUIRED: Dict[str, Tuple[str, ...]] = {
+    "train": ("paths", "body", "pose_prior", "data", "model", "loss", "optim", "trainer", "eval"),
+    "eval": ("paths", "body", "pose_prior", "data", "eval"),
+}
+
+
+def check_required(cfg: Any, command: str) -> None:
+    """Refuse a config that lacks one of ``command``'s :data:`REQUIRED` nodes (one line naming it)."""
+    for key in REQUIRED.get(command, ()):
+        if _lookup(cfg, key) in (_ABSENT, None):
+            raise ConfigError(f"{key} is missing (removed with ~{key}?): this command needs it; choose one with "
+                              f"{key}=<name>, or drop the override")
+
+
 def check_config(cfg: Any, groups: Iterable[str]) -> None:
     """Check the keys (:func:`check_keys`) and values of ``groups`` (keys of :data:`GROUPS`) that ``cfg``
     has; the first bad one raises :class:`ConfigError` (``<key> must be <what>, got <value>``)."""
     groups = list(groups)
+    check_resolvable(cfg)
+    for group in groups:
+        if isinstance(cfg, DictConfig):
+            check_required(cfg, group)
     check_keys(cfg, groups)
     if "data" in groups:
         check_body_texture(cfg)
@@ -381,7 +565,10 @@ def check_config(cfg: Any, groups: Iterable[str]) -> None:
             value = _lookup(cfg, rule.key)
             if value is not _ABSENT:
                 check_value(rule, value)
+    if "train" in groups:
+        _step_limits(cfg)
 
 
-__all__ = ["COMPONENT_NODES", "GROUPS", "MAMMAL_UV_BODIES", "Rule", "SCHEMAS", "check_body_texture", "check_config",
-           "check_keys", "check_value"]
+__all__ = ["COMPONENT_NODES", "GROUPS", "MAMMAL_UV_BODIES", "MAX_PIXELS", "Rule", "SCHEMAS", "TOP_LEVEL",
+           "REQUIRED", "check_body_texture", "check_config", "check_keys", "check_required", "check_resolvable",
+           "check_top_level", "check_value"]

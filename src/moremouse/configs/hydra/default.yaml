@@ -10,3 +10,10 @@ sweep:
 output_subdir: null
 job:
   chdir: false
+# The job log (<run dir>/<job>.log) is opened at its first line, not at start-up, and a refused
+# output folder is reported on stderr only: a command refused before any work leaves the job log
+# of a folder that belongs to another run untouched.
+job_logging:
+  handlers:
+    file:
+      delay: true
