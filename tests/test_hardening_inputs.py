@@ -142,11 +142,22 @@ def test_eval_with_no_scenes_is_refused(tmp_path):
 
 @pytest.mark.parametrize("override, expected", [
     ("trainer.max_steps=abc", "trainer.max_steps must be an integer >= 1 (or -1), got 'abc'"),
-    ("model.render_resolution=0", "model.render_resolution must be an integer >= 1, got 0"),
-    ("eval.resolution=0", "eval.resolution must be an integer >= 1 (or null), got 0"),
+    ("model.render_resolution=0", "model.render_resolution must be an integer >= 1 and <= 8192, got 0"),
+    ("eval.resolution=0", "eval.resolution must be an integer >= 1 and <= 8192 (or null), got 0"),
     ("eval.input_fraction=0", "eval.input_fraction must be a number > 0 and <= 1, got 0"),
     ("optim.lr=inf", "optim.lr must be a number > 0, got inf"),
     ("data.loader.batch_size=2.5", "data.loader.batch_size must be an integer >= 1, got 2.5"),
+    # issue #22 items 9-12 and the minor ones: one line naming the key and its range, before any work
+    ("trainer.max_steps=-1", "trainer.max_steps=-1 (no step limit) needs trainer.max_epochs >= 1"),
+    ("data.generation.resolution=100000000", "data.generation.resolution must be an integer >= 1 and <= 8192, got "
+                                             "100000000"),
+    ("model.encoder.dim=0", "model.encoder.dim must be an integer >= 1, got 0"),
+    ("model.field.width=-8", "model.field.width must be an integer >= 1, got -8"),
+    ("model.decoder.num_layers=nan", "model.decoder.num_layers must be an integer >= 1, got nan"),
+    ("~model", "stage2.model.renderer.radius: Interpolation key 'model.field.radius' not found"),
+    ("+foo.bar=1", "unknown top-level key foo"),
+    ("trainer.enable_progress_bar=maybe", "trainer.enable_progress_bar must be true or false (or null), got 'maybe'"),
+    ("stage2.trainer.max_steps=-1", "stage2.trainer.max_steps=-1 (no step limit) needs stage2.trainer.max_epochs"),
 ])
 def test_train_checks_types_and_sizes_before_any_work(tmp_path, override, expected):
     run = tmp_path / "run"
@@ -254,3 +265,40 @@ def test_shipped_configs_pass_the_checks(config, overrides, groups):
     with initialize_config_module(config_module="moremouse.configs", version_base="1.3"):
         cfg = compose(config_name=config, overrides=overrides)
     check_config(cfg, groups)
+
+
+# -- issue #22: embed and fit-mesh check their values before any work -----------------------------------
+
+@pytest.mark.parametrize("override, expected", [("dim=0", "dim must be an integer >= 1, got 0"),
+                                                ("block=-3", "block must be an integer >= 1, got -3"),
+                                                ("geodesic.t_coef=nan", "geodesic.t_coef must be a number > 0")])
+def test_embed_checks_values_before_any_work(tmp_path, monkeypatch, override, expected):
+    from hydra import compose, initialize_config_module
+
+    import moremouse.embedding as embedding
+    from moremouse.cli.embed import run
+
+    monkeypatch.setattr(embedding, "cached_embedding", lambda *a, **k: pytest.fail("the embedding ran"))
+    with initialize_config_module("moremouse.configs", version_base="1.3"):
+        cfg = compose("embed", overrides=[f"out={tmp_path / 'e.npz'}", override,
+                                          f"paths.cache_dir={tmp_path / 'cache'}"])
+    with pytest.raises(ConfigError) as info:
+        run(cfg)
+    assert expected in str(info.value)
+    assert not (tmp_path / "e.npz").exists() and not (tmp_path / "cache").exists()
+
+
+def test_fit_mesh_warns_about_a_target_in_other_units(tmp_path, capsys):
+    from moremouse.cli.fit_mesh import _check_scale
+    from moremouse.registry import build
+
+    body = build("body", "procedural", resolution=2.8)
+    v = body.rest_vertices.numpy()
+    paths, meshes = ["ok.obj", "huge.obj"], [(v, None), (v * 1e30, None)]
+    assert _check_scale(body, paths, meshes, 1.0) == pytest.approx(169.45, abs=1)
+    err = capsys.readouterr().err
+    assert "ok.obj" not in err
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert "huge.obj spans 1.69e+32 mm at mm_per_unit=1" in line and "check mm_per_unit" in line
+    _check_scale(body, ["scene.obj"], [(v / 180.0, None)], 1.0)  # dense-view units given as mm
+    assert "scene.obj spans 0.941 mm" in capsys.readouterr().err

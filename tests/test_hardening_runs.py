@@ -92,7 +92,7 @@ def test_second_train_into_a_held_folder_is_refused(tmp_path):
     assert r.returncode == 2, r.stderr[-2000:]
     assert len(error_lines(r)) == 1 and "in use by another moremouse-train" in error_lines(r)[0]
     assert "Traceback" not in r.stderr
-    assert sorted(p.name for p in run.iterdir()) == [".lock", "_hydra.log"]  # no config, no .hydra/
+    assert sorted(p.name for p in run.iterdir()) == [".lock"]  # no config, no .hydra/, no job log
     assert not (tmp_path / "cache" / "data").exists()  # refused before the dataset was set up
 
 
@@ -112,10 +112,11 @@ def test_default_run_folders_of_concurrent_runs_differ(tmp_path):
 
 def test_new_run_into_a_trained_folder_leaves_it_untouched(trained, shared_cache):
     tmp, run = trained
-    before = digest(run)
+    before, log_before = digest(run), (run / "_hydra.log").read_bytes()
     r = cli("train", *SMOKE, f"hydra.run.dir={run}", cwd=tmp, cache=shared_cache)
     assert r.returncode == 2 and "already holds the checkpoints" in error_lines(r)[0]
     assert digest(run) == before  # .hydra/ and config.yaml included
+    assert (run / "_hydra.log").read_bytes() == log_before  # the job log is not appended to either
 
 
 def test_resume_with_other_settings_is_refused_before_any_write(trained, shared_cache):
@@ -269,3 +270,135 @@ def test_user_errors_are_one_type():
     for cls in (ConfigError, InputNotFoundError, RunDirError, RegistryError):
         assert issubclass(cls, MoReMouseError)
     assert issubclass(RunDirError, FileExistsError) and issubclass(InputNotFoundError, FileNotFoundError)
+
+
+# -- issue #22: every output folder is locked and checked before any work -----------------------------
+
+def test_eval_into_a_held_out_is_refused(tmp_path):
+    from moremouse.utils.output_folders import FolderLock
+
+    out = tmp_path / "ev"
+    out.mkdir()
+    holder = FolderLock(out, "moremouse-eval").acquire()  # as a running moremouse-eval holds it
+    try:
+        r = cli("evaluate", f"out={out}", f"hydra.run.dir={tmp_path / 'h'}", cwd=tmp_path, cache=tmp_path / "cache")
+    finally:
+        holder.release()
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = error_lines(r)
+    assert f"evaluation output folder (out=) {out} is in use by another moremouse-eval (pid {os.getpid()} " in line
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
+    assert not (tmp_path / "cache" / "data").exists()  # before the dataset
+
+
+def test_eval_checks_emptiness_again_under_the_lock(tmp_path, monkeypatch):
+    """The first check runs before the lock (a refused folder is not touched, its lock file included);
+    a run that finished between that check and the lock is caught by the second one."""
+    from omegaconf import OmegaConf
+
+    import moremouse.cli.evaluate as ev
+    from moremouse.utils import output_folders
+
+    out = tmp_path / "ev"
+    real_lock = output_folders.lock_output_folder
+
+    def lock_after_another_run(folder, *args):
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        (Path(folder) / "results.csv").write_text("the other run's results")  # it finished meanwhile
+        return real_lock(folder, *args)
+
+    monkeypatch.setattr(ev, "lock_output_folder", lock_after_another_run)
+    monkeypatch.setattr(ev, "_evaluate", lambda cfg, out: pytest.fail("evaluated into a folder with results"))
+    monkeypatch.setattr(ev, "check_config", lambda cfg, groups: None)
+    with pytest.raises(RunDirError, match="is not empty"):
+        ev.run(OmegaConf.create({"out": str(out), "overwrite": False}))
+    assert (out / "results.csv").read_text() == "the other run's results"
+
+
+def _unwritable(tmp_path):
+    if os.geteuid() == 0:  # root ignores permission bits
+        if not os.path.isdir("/sys"):
+            pytest.skip("running as root without /sys: no unwritable folder to test with")
+        return Path("/sys/moremouse-test")
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    return d / "out"
+
+
+@pytest.mark.parametrize("case", ["file", "below_a_file", "unwritable"])
+@pytest.mark.parametrize("command", ["evaluate", "reconstruct", "train", "fit_mesh"])
+def test_outputs_that_cannot_be_written_are_one_line_before_any_work(tmp_path, command, case):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("mine")
+    folder = {"file": blocker, "below_a_file": blocker / "sub", "unwritable": _unwritable(tmp_path)}[case]
+    hydra_dir = tmp_path / "h"
+    if command == "evaluate":
+        args = [f"out={folder}", f"hydra.run.dir={hydra_dir}"]
+    elif command == "reconstruct":
+        args = ["ckpt_path=none.ckpt", f"input={blocker}", f"out={folder}", f"hydra.run.dir={hydra_dir}"]
+    elif command == "train":
+        args = [*SMOKE, f"hydra.run.dir={folder}"]
+    else:
+        args = [f"mesh={blocker}", f"out={folder / 'psi.npz' if case != 'file' else folder}",
+                f"hydra.run.dir={hydra_dir}"]
+        if case == "file":
+            args[1] = f"out={tmp_path / 'adir'}.npz"
+            (tmp_path / "adir.npz").mkdir()
+    r = cli(command, *args, cwd=tmp_path, cache=tmp_path / "cache")
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr, r.stderr[-2000:]
+    (line,) = error_lines(r)
+    assert "is not writable" in line or "is a folder; give a file name" in line, line
+    assert blocker.read_text() == "mine"
+    assert not (tmp_path / "cache" / "data").exists()
+
+
+def _fit_mesh_cfg(tmp_path, *overrides):
+    from hydra import compose, initialize_config_module
+
+    from moremouse.registry import build
+
+    body = build("body", "procedural", resolution=2.8)
+    v, f = body.rest_vertices.numpy(), body.faces.numpy()
+    mesh = tmp_path / "target.obj"
+    mesh.write_text("\n".join([f"v {a:.5f} {b:.5f} {c:.5f}" for a, b, c in v] +
+                              [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]) + "\n")
+    with initialize_config_module("moremouse.configs", version_base="1.3"):
+        return compose("fit_mesh", overrides=[f"mesh={mesh}", f"out={tmp_path / 'psi.npz'}", "body=procedural",
+                                              "body.resolution=2.8", "fit.iterations=[2,2,4]", *overrides])
+
+
+def test_fit_mesh_never_overwrites_and_refuses_before_the_fit(tmp_path, monkeypatch):
+    import moremouse.body.fit_mesh as fm
+    from moremouse.cli.fit_mesh import run
+
+    (tmp_path / "psi.npz").write_bytes(b"an earlier result")
+    monkeypatch.setattr(fm, "fit_body_to_meshes", lambda *a, **k: pytest.fail("the fit ran"))
+    with pytest.raises(RunDirError, match=r"out .*psi.npz already exists; .*overwrite=true"):
+        run(_fit_mesh_cfg(tmp_path))
+    (tmp_path / "psi.npz").unlink()
+    (tmp_path / "psi.json").write_text("an earlier report")
+    with pytest.raises(RunDirError, match=r"report .*psi.json already exists"):
+        run(_fit_mesh_cfg(tmp_path))
+    monkeypatch.undo()
+    report = run(_fit_mesh_cfg(tmp_path, "overwrite=true"))  # asked for: replaced
+    assert report["residual_mm"]["mean"] < 5 and json.loads((tmp_path / "psi.json").read_text())["out"]
+
+
+def test_fit_mesh_does_not_replace_a_result_that_appeared_during_the_fit(tmp_path, monkeypatch):
+    import moremouse.body.fit_mesh as fm
+    from moremouse.cli.fit_mesh import run
+
+    real = fm.fit_body_to_meshes
+
+    def fit_while_another_run_writes(*a, **k):
+        out = real(*a, **k)
+        (tmp_path / "psi.npz").write_bytes(b"the other run's result")
+        return out
+
+    monkeypatch.setattr(fm, "fit_body_to_meshes", fit_while_another_run_writes)
+    with pytest.raises(RunDirError, match="appeared while fitting"):
+        run(_fit_mesh_cfg(tmp_path))
+    assert (tmp_path / "psi.npz").read_bytes() == b"the other run's result"
+    assert not list(tmp_path.glob(".psi.*"))  # no temp file left

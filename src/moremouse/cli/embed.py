@@ -11,6 +11,8 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError
+from ..utils.config_checks import check_config
+from ..utils.output_folders import writable_file
 from ._hydra import hydra_entry
 
 log = logging.getLogger("moremouse.embed")
@@ -43,14 +45,20 @@ def run(cfg: DictConfig) -> dict:
     """Embed the configured mesh, write ``out`` (.npz) and optionally a ``preview`` PNG."""
     if OmegaConf.is_missing(cfg, "out") or not cfg.out:
         raise ConfigError("out=FILE.npz is required (where to write the embedding)")
-    out = Path(str(cfg.out))
+    out = Path(str(cfg.out)).expanduser()
     if out.suffix != ".npz":
         raise ConfigError(f"out must be a .npz file, got {out}")
+    check_config(cfg, ["embed"])  # dim, block, ... before any work (moremouse.utils.config_checks)
+    writable_file(out, "out")
+    if cfg.get("preview"):
+        writable_file(Path(str(cfg.preview)), "preview")
     from ..embedding import cached_embedding
     from ..embedding.preview import save_preview
     from ..utils.paths import atomic_path
 
     v, f, key = _mesh_from_cfg(cfg)
+    if int(cfg.dim) >= len(v):
+        raise ConfigError(f"dim must be below the mesh's vertex count ({len(v)}), got {cfg.dim}")
     opts = dict(method=cfg.geodesic.method, t_coef=float(cfg.geodesic.t_coef),
                 loss=OmegaConf.to_container(cfg.loss, resolve=True), dim=int(cfg.dim), block=int(cfg.block),
                 **OmegaConf.to_container(cfg.colors, resolve=True))

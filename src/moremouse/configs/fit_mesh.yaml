@@ -13,6 +13,7 @@ mesh: ???          # target mesh: OBJ (vertex order kept), PLY/OFF (trimesh, pro
                    # or a list [a.obj, b.obj, ...] of frames, fitted in order into a batch of T
 out: ???           # output .npz with the PoseParams fields (theta, bone_lengths, rotation, translation, scale)
 report: null       # JSON report path; null = out with the suffix .json
+overwrite: false   # true: replace an existing out / report; false refuses them before the fit
 mm_per_unit: 1.0   # millimetres per mesh unit: 1 for DANNCE world mm, 180 for dense-view scene units
 fit:               # moremouse.body.fit_mesh.FitOptions
   iterations: [30, 60, 1000]   # L-BFGS iterations: global (r, t, s), trunk joints, everything
