@@ -127,3 +127,51 @@ def test_lookup_points_reads_the_projected_pixel():
     # nearest cell centres bracket the bilinear value
     col, row = (uv[0, :, 0] / 8 - 0.5).clamp(0, 7), (uv[0, :, 1] / 8 - 0.5).clamp(0, 7)
     assert torch.allclose(got, row * 8 + col, atol=1e-3)
+
+
+def test_pixel_unet_features_see_the_whole_image():
+    """A U-Net pixel feature depends on pixels far from it (gradient through the whole image);
+    the shallow map's (5×5 receptive field) does not."""
+    from moremouse.models.lifting import PixelFeatures, PixelUNet
+
+    torch.manual_seed(0)
+    for net, far_reaches in ((PixelUNet(16), True), (PixelFeatures(16), False)):
+        img = torch.rand(1, 64, 64, 3, requires_grad=True)
+        feats = net(img)
+        assert feats.shape == (1, 16, 64, 64)
+        feats[0, :, 8, 8].sum().backward()
+        assert bool(img.grad[0, 60, 60].abs().sum() > 0) is far_reaches
+        assert img.grad[0, 8, 8].abs().sum() > 0
+
+
+def test_pixel_encoder_option_builds_and_trains_the_unet():
+    from moremouse.models.lifting import PixelUNet
+
+    torch.manual_seed(0)
+    net = MoReMouseNet.from_config(tiny_cfg(frame="world", lift="pixel_aligned", pixel_encoder="unet"))
+    assert isinstance(net.pixel_features, PixelUNet)
+    cam = random_camera(4)
+    tri = net.encode(torch.rand(1, 64, 64, 3), cam.K, cam.t, cam.R)
+    net.render_world(tri, cam.resized(16, 16), cam.R)["rgb"].mean().backward()
+    assert net.pixel_features.stem[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="model.pixel_encoder"):
+        MoReMouseNet.from_config(tiny_cfg(lift="pixel_aligned", pixel_encoder="resnet"))
+
+
+def test_base_planes_add_a_learned_input_independent_triplane():
+    from moremouse.models.triplane_decoder import TriplaneTransformer
+
+    torch.manual_seed(0)
+    plain = TriplaneTransformer(32, plane_size=4, channels=16, num_layers=1, num_heads=2, head_dim=8, out_channels=4,
+                                upsample=2)
+    assert plain.base_planes is None
+    dec = TriplaneTransformer(32, plane_size=4, channels=16, num_layers=1, num_heads=2, head_dim=8, out_channels=4,
+                              upsample=2, base_planes=True)
+    assert dec.base_planes.shape == (1, 3, 4, 8, 8)
+    ctx = torch.randn(2, 5, 32)
+    out = dec(ctx)
+    with torch.no_grad():
+        dec.base_planes.add_(1.0)
+    assert torch.allclose(dec(ctx) - out, torch.ones_like(out))  # added as is, to every scene
+    dec(ctx).sum().backward()
+    assert torch.allclose(dec.base_planes.grad, torch.full_like(dec.base_planes, 2.0))  # batch of 2

@@ -135,3 +135,40 @@ def test_image_loss_terms_refuse_scattered_rays():
         _tiny_system(rays_per_view=64, patch_size=None)
     with pytest.raises(ValueError, match="not both"):
         _tiny_system(rays_per_view=64, patch_size=8)
+
+
+def test_surface_samples_lie_on_the_target_surface(ball_root):
+    """Foreground pixels lifted with the target depth land on the ball's surface, with the
+    colours of the pixels they came from."""
+    from torch.utils.data import DataLoader
+
+    from moremouse.data.dataset import DenseViewDataset
+    from moremouse.systems.targets import surface_samples
+
+    batch = next(iter(DataLoader(DenseViewDataset(str(ball_root), "train", num_target_views=2), batch_size=2)))
+    points, colours = surface_samples(batch, 256, keys=("rgb",), generator=torch.Generator().manual_seed(0))
+    assert points.shape == (2, 256, 3) and colours.shape == (2, 256, 3)
+    radius = points.norm(dim=-1)
+    assert (radius - radius.median()).abs().max() < 0.05  # one sphere about the origin
+    assert set(map(tuple, colours[0].tolist())) <= set(map(tuple, batch["target_rgb"][0].reshape(-1, 3).tolist()))
+
+
+@pytest.mark.filterwarnings("ignore:You are trying to `self.log")
+def test_surface_color_term_trains_the_features_head(ball_root):
+    from torch.utils.data import DataLoader
+
+    from moremouse.data.dataset import DenseViewDataset
+    from moremouse.losses import CompositeLoss
+
+    batch = next(iter(DataLoader(DenseViewDataset(str(ball_root), "train", num_target_views=1), batch_size=1)))
+    system = _tiny_system(rays_per_view=None, patch_size=8, patch_stride=2)
+    system.criterion = CompositeLoss({"surface_color": {"weight": 1.0, "samples": 64}})
+    system.surface_samples = 64
+    pred, target = system._render_batch(batch, random_rays=True)
+    channels = 3 + (system.net.embedding_channels if "target_embedding" in batch else 0)
+    assert pred["surface_features"].shape == target["surface_features"].shape == (1, 64, channels)
+    loss = system.training_step(batch, 0)
+    loss.backward()
+    assert system.net.field.heads["features"][-1].weight.grad.abs().sum() > 0
+    density = system.net.field.heads["density"][-1].weight.grad
+    assert density is None or density.abs().sum() == 0  # the term reads the colour head only

@@ -61,6 +61,32 @@ class MSELoss(nn.Module):
         return total
 
 
+@register("loss", "surface_color")
+class SurfaceColorLoss(nn.Module):
+    """Colour of the field at the true surface (not in the paper; a training aid of the CPU
+    configs). The system lifts ``samples`` random foreground pixels of the target views onto the
+    surface with the target depth and queries the field's features head there (no volume
+    rendering): L = mean((c(x) - c*)²) over those points and the RGB (+ embedding) channels.
+
+    Why: a volume-rendered pixel's colour is a weighted mean of the field's colour along the ray,
+    so while the geometry is still fuzzy, per-pixel colour errors reach the field spread over many
+    samples; this term gives the colour head a direct, dense signal at the surface (measured in
+    docs/results.md). The system fills ``pred["surface_features"]`` / ``target["surface_features"]``
+    (B, n, 3 + E) when a term of this kind is in the objective (:attr:`surface_samples`)."""
+
+    def __init__(self, samples: int = 2048) -> None:
+        super().__init__()
+        if int(samples) < 1:
+            raise ConfigError(f"loss 'surface_color': samples must be >= 1, got {samples}")
+        self.surface_samples = int(samples)
+
+    def forward(self, pred: Batch, target: Batch) -> Tensor:
+        p = _get(pred, "surface_features", "surface_color", "pred")
+        t = _get(target, "surface_features", "surface_color", "target")
+        _same_shape(p, t, "surface_color", "surface_features")
+        return F.mse_loss(p, t)
+
+
 @register("loss", "smooth_l1")
 class SmoothL1Loss(nn.Module):
     """Smooth-L1 (Huber / β) on RGB. The paper gives no β; the default is torch's 1.0, which on RGB in

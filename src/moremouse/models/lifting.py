@@ -82,6 +82,48 @@ class PixelFeatures(nn.Module):
         return self.net(to_channels_first(images).float() * 2 - 1)
 
 
+class PixelUNet(nn.Module):
+    """A small U-Net over the input image (ours, not in the paper): (B,H,W,3) or (B,3,H,W) in
+    [0,1] -> (B, C, H, W) features at the image's resolution whose receptive field spans the whole
+    preprocessed input (three stride-2 levels, and the mean of the coarsest level added back to each
+    of its cells), so a pixel's feature can say which part of the body it shows and how the body is
+    posed, not only whether it is foreground (:class:`PixelFeatures` sees 5×5 pixels). ``width``:
+    channels of the first level (doubled per level, capped at 4×)."""
+
+    def __init__(self, channels: int = 16, width: int = 16, levels: int = 3):
+        super().__init__()
+        self.channels = int(channels)
+        widths = [int(width) * min(2 ** i, 4) for i in range(int(levels) + 1)]
+        self.stem = nn.Sequential(nn.Conv2d(3, widths[0], 3, padding=1), nn.SiLU())
+        self.down = nn.ModuleList(nn.Sequential(nn.Conv2d(widths[i], widths[i + 1], 3, stride=2, padding=1), nn.SiLU(),
+                                                nn.Conv2d(widths[i + 1], widths[i + 1], 3, padding=1), nn.SiLU())
+                                  for i in range(int(levels)))
+        self.context = nn.Linear(widths[-1], widths[-1])
+        self.up = nn.ModuleList(nn.Sequential(nn.Conv2d(widths[i + 1] + widths[i], widths[i], 3, padding=1), nn.SiLU())
+                                for i in reversed(range(int(levels))))
+        self.head = nn.Conv2d(widths[0], self.channels, 1)
+
+    def forward(self, images: Tensor) -> Tensor:
+        from .encoders import to_channels_first
+
+        x = self.stem(to_channels_first(images).float() * 2 - 1)
+        skips = [x]
+        for down in self.down:
+            x = down(x)
+            skips.append(x)
+        skips.pop()
+        x = x + self.context(x.mean((-2, -1)))[..., None, None]  # the whole image, at every cell
+        for up in self.up:
+            skip = skips.pop()
+            x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            x = up(torch.cat([x, skip], 1))
+        return self.head(x)
+
+
+#: pixel feature encoders of the pixel lifts (``model.pixel_encoder``)
+PIXEL_ENCODERS = {"shallow": PixelFeatures, "unet": PixelUNet}
+
+
 class ProjectiveLift(nn.Module):
     """An image feature map -> per-cell plane features (B, 3·P², channels), back-projected.
 

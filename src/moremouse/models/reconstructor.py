@@ -11,12 +11,12 @@ from ..errors import ConfigError
 from ..registry import build_from_cfg, unknown_options
 from ..utils.config import plain_dict
 from ..cameras import Cameras
-from .lifting import LIFTS, PixelAlignedField, PixelFeatures, ProjectiveLift, tokens_to_grid
+from .lifting import LIFTS, PIXEL_ENCODERS, PixelAlignedField, ProjectiveLift, tokens_to_grid
 from .nerf_renderer import CameraBatch
 
 #: Top-level model-config keys that are not components: training hints read by the system.
 HINT_KEYS = ("render_resolution", "rays_per_view", "patch_size", "patch_stride", "frame", "input_camera", "lift",
-             "pretrained_triposr")
+             "pixel_encoder", "pretrained_triposr")
 #: ``world``: triplanes live in the dense-view scene frame (the network must infer the input
 #: viewpoint from the image); ``input_view``: the scene is rotated about the origin so that the
 #: input camera has rotation I (as in LRM / TripoSR: the triplanes are aligned with the input
@@ -69,6 +69,10 @@ class MoReMouseNet(nn.Module):
         lift: ``none`` (the paper's learned triplane queries only) or one of our own additions,
             ``project``, ``project_skip``, ``project_pixels``, ``pixel_aligned``: image features
             back-projected through the input camera, see :mod:`moremouse.models.lifting`.
+        pixel_encoder: the pixel feature map of the ``project_pixels`` / ``pixel_aligned`` lifts, one
+            of :data:`~moremouse.models.lifting.PIXEL_ENCODERS`: ``shallow`` (two 3×3 convolutions,
+            the default of checkpoints written before the option existed) or ``unet`` (a small U-Net
+            whose features see the whole input image).
         pretrained_triposr: None, or a folder / file with the official TripoSR weights, mapped onto
             a ``model=triposr`` network by :mod:`moremouse.models.triposr_weights` (strict).
     """
@@ -77,7 +81,7 @@ class MoReMouseNet(nn.Module):
                  renderer: Mapping[str, Any], render_resolution: Optional[int] = None,
                  rays_per_view: Optional[int] = None, patch_size: Optional[int] = None, patch_stride: int = 1,
                  frame: str = "world", input_camera: str = "none", lift: str = "none",
-                 pretrained_triposr: Optional[str] = None):
+                 pixel_encoder: str = "shallow", pretrained_triposr: Optional[str] = None):
         super().__init__()
         if rays_per_view and patch_size:
             raise ConfigError(f"model: set rays_per_view ({rays_per_view}) or patch_size ({patch_size}), not both")
@@ -89,6 +93,8 @@ class MoReMouseNet(nn.Module):
             raise ConfigError(f"model.input_camera must be one of {INPUT_CAMERA}, got {input_camera!r}")
         if lift not in LIFTS:
             raise ConfigError(f"model.lift must be one of {LIFTS}, got {lift!r}")
+        if pixel_encoder not in PIXEL_ENCODERS:
+            raise ConfigError(f"model.pixel_encoder must be one of {sorted(PIXEL_ENCODERS)}, got {pixel_encoder!r}")
         self.frame, self.input_camera, self.lift = frame, input_camera, lift
         self.encoder = build_from_cfg("encoder", encoder)
         dec = plain_dict(decoder)
@@ -111,7 +117,7 @@ class MoReMouseNet(nn.Module):
         if lift != "none":
             self.lifter = ProjectiveLift(self.encoder.out_dim, self.decoder.channels, self.decoder.plane_size, radius)
         if lift in ("project_pixels", "pixel_aligned"):
-            self.pixel_features = PixelFeatures(PIXEL_CHANNELS)
+            self.pixel_features = PIXEL_ENCODERS[pixel_encoder](PIXEL_CHANNELS)
         if lift in ("project_skip", "project_pixels"):
             width = self.encoder.out_dim if self.pixel_features is None else self.pixel_features.channels
             self.plane_lifter = ProjectiveLift(width, self.decoder.out_channels, self.decoder.resolution, radius)

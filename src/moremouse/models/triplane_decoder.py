@@ -28,6 +28,15 @@ class TriplaneTokenDecoder(nn.Module):
         self.plane_size, self.channels, self.out_channels, self.upsample = plane_size, channels, out_channels, upsample
         self.gradient_checkpointing = gradient_checkpointing
         self.tokens = nn.Parameter(torch.randn(1, 3 * plane_size * plane_size, channels) / channels ** 0.5)
+        self.base_planes: Optional[nn.Parameter] = None
+
+    def _init_base_planes(self, enabled: bool) -> None:
+        """``enabled``: a learned input-independent triplane (1, 3, C_out, P·up, P·up) added to the
+        upsampled planes (ours, not in the paper): the field can fit the average mouse from the
+        first steps at full texel resolution, and the transformer learns the image-dependent rest."""
+        if enabled:
+            r = self.plane_size * self.upsample
+            self.base_planes = nn.Parameter(0.1 * torch.randn(1, 3, self.out_channels, r, r))
 
     def _make_upsampler(self) -> nn.Module:
         return nn.ConvTranspose2d(self.channels, self.out_channels, kernel_size=self.upsample, stride=self.upsample)
@@ -60,8 +69,8 @@ class TriplaneTokenDecoder(nn.Module):
         """tokens (B, 3·P², C) -> triplanes (B, 3, C_out, P·up, P·up) through ``self.upsampler``."""
         b, p, c = x.shape[0], self.plane_size, self.channels
         x = x.reshape(b, 3, p, p, c).permute(0, 1, 4, 2, 3).reshape(b * 3, c, p, p)
-        x = self.upsampler(x)
-        return x.view(b, 3, self.out_channels, self.resolution, self.resolution)
+        x = self.upsampler(x).view(b, 3, self.out_channels, self.resolution, self.resolution)
+        return x if self.base_planes is None else x + self.base_planes
 
 
 @register("triplane_decoder", "transformer")
@@ -78,11 +87,12 @@ class TriplaneTransformer(TriplaneTokenDecoder):
 
     def __init__(self, cross_attention_dim: int, plane_size: int = 64, channels: int = 512, num_layers: int = 12,
                  num_heads: int = 16, head_dim: int = 64, out_channels: int = 80, upsample: int = 2,
-                 mlp_ratio: float = 4.0, gradient_checkpointing: bool = False):
+                 mlp_ratio: float = 4.0, gradient_checkpointing: bool = False, base_planes: bool = False):
         super().__init__()
         if upsample < 1:
             raise ConfigError(f"triplane upsample factor must be >= 1, got {upsample}")
         self._init_tokens(plane_size, channels, out_channels, upsample, gradient_checkpointing)
+        self._init_base_planes(base_planes)
         self.blocks = nn.ModuleList(
             TransformerBlock(channels, num_heads, head_dim, context_dim=cross_attention_dim, mlp_ratio=mlp_ratio)
             for _ in range(num_layers))

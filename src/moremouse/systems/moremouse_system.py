@@ -23,7 +23,8 @@ from ..utils.config import plain_dict as _plain
 from ..utils.images import save_png, tile_grid
 from .optim import lightning_optimizers
 from .rng import RngCheckpointMixin
-from .targets import flatten_views, gather_pixels, resize_targets, sample_patches, sample_pixels, target_cameras
+from .targets import (flatten_views, gather_pixels, resize_targets, sample_patches, sample_pixels, surface_samples,
+                      target_cameras)
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,8 @@ class MoReMouseSystem(RngCheckpointMixin, L.LightningModule):
             raise ConfigError(f"model.rays_per_view renders scattered pixels, but the loss terms {image_terms} need "
                              "images: set model.rays_per_view=null and model.patch_size (random crops) or "
                              "leave both null (whole renders), or drop those terms (weight 0)")
+        # points per scene that a surface_color term asks for (0: no term of that kind)
+        self.surface_samples = max([int(getattr(t, "surface_samples", 0)) for t in self.criterion.terms.values()] + [0])
         self._val_batch: Optional[Dict[str, torch.Tensor]] = None
         self._val_psnr: list = []
 
@@ -94,12 +97,24 @@ class MoReMouseSystem(RngCheckpointMixin, L.LightningModule):
             cams = target_cameras(batch, self.render_resolution)
             pred = self.net.render_world(tri, cams, batch["input_R"])
             target = resize_targets(batch, self.render_resolution)
+        if self.surface_samples:
+            pred["surface_features"], target["surface_features"] = self._surface_features(tri, batch)
         return pred, target
+
+    def _surface_features(self, tri: torch.Tensor, batch: Dict[str, torch.Tensor]):
+        """The field's features (B, n, 3+E) at n target-surface points per scene and their target
+        colours (the ``surface_color`` term; see :func:`~.targets.surface_samples`)."""
+        keys = ("rgb", "embedding") if self.net.embedding_channels else ("rgb",)
+        points, colours = surface_samples(batch, self.surface_samples, keys)
+        if self.net.frame == "input_view":  # X_model = R_input · X_world
+            points = points @ batch["input_R"].to(points).transpose(-1, -2)
+        feats = self.net.conditioned_field(tri)(tri, points, heads=["features"])["features"]
+        return feats[..., :colours.shape[-1]], colours.to(feats)  # data without embedding targets: RGB only
 
     # -- steps --------------------------------------------------------------------------------
     def training_step(self, batch: Dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         pred, target = self._render_batch(batch, random_rays=bool(self.rays_per_view or self.patch_size))
-        total, terms = self.criterion(with_scene_terms(flatten_views(pred), pred), flatten_views(target))
+        total, terms = self.criterion(*objective_inputs(pred, target))
         bs = batch["input_rgb"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=bs)
         for k, val in terms.items():
@@ -116,7 +131,7 @@ class MoReMouseSystem(RngCheckpointMixin, L.LightningModule):
         value = psnr(p["rgb"].clamp(0, 1), t["rgb"]).mean()
         self._val_psnr.append(float(value))
         self.log("val/psnr", value, prog_bar=True, batch_size=batch["input_rgb"].shape[0])
-        total, _ = self.criterion(with_scene_terms(p, pred), t)
+        total, _ = self.criterion(*objective_inputs(pred, target))
         self.log("val/loss", total, batch_size=batch["input_rgb"].shape[0])
         if batch_idx == 0:
             self._val_batch = {"input": batch["input_rgb"].detach().cpu(),
@@ -142,6 +157,16 @@ def with_scene_terms(flat: Dict[str, torch.Tensor], pred: Dict[str, torch.Tensor
     """``flat`` plus the per-scene (B,) values of ``pred`` (the DMTet regularisers), which
     :func:`flatten_views` drops."""
     return {**flat, **{k: x for k, x in pred.items() if torch.is_tensor(x) and x.dim() == 1}}
+
+
+def objective_inputs(pred: Dict[str, torch.Tensor], target: Dict[str, torch.Tensor]):
+    """(pred, target) of :meth:`_render_batch` -> what the loss terms see: the views flattened
+    (B·V, h, w, C), the per-scene values (B,) and the surface samples (B, n, C) kept as they are."""
+    p, t = with_scene_terms(flatten_views(pred), pred), flatten_views(target)
+    for key in ("surface_features",):
+        if key in pred and key in target:
+            p[key], t[key] = pred[key], target[key]
+    return p, t
 
 
 def validation_grid(vb: Dict[str, torch.Tensor], max_scenes: int = 4):

@@ -86,3 +86,26 @@ def gather_pixels(images: Dict[str, Tensor], idx: Tensor) -> Dict[str, Tensor]:
 def flatten_views(d: Dict[str, Tensor]) -> Dict[str, Tensor]:
     """(B,V,H,W,C) -> (B·V,H,W,C) for every entry (loss terms and metrics see plain image batches)."""
     return {k: x.reshape(-1, *x.shape[2:]) for k, x in d.items() if torch.is_tensor(x) and x.dim() == 5}
+
+
+def surface_samples(batch: Dict[str, Tensor], n: int, keys: Tuple[str, ...] = ("rgb", "embedding"),
+                    generator: Optional[torch.Generator] = None) -> Tuple[Tensor, Tensor]:
+    """n random foreground pixels of the target views of each scene, lifted onto the surface with
+    the target depth: (B, n, 3) scene-frame points and (B, n, C) their target colours (``keys``
+    present in the batch, concatenated: RGB, then the embedding). Every scene's targets must show
+    foreground (the dense-view data's always do)."""
+    from ..metrics.embedding import unproject_depth
+
+    b, v, h, w, _ = batch["target_depth"].shape
+    cams = target_cameras(batch)
+    points, colours = [], []
+    for i in range(b):
+        X = unproject_depth(batch["target_depth"][i], cams[i]).reshape(-1, 3)
+        fg = (batch["target_mask"][i].reshape(-1) > 0.5).nonzero()[:, 0]
+        if fg.numel() == 0:
+            raise ValueError(f"surface samples: the target views of scene {i} of the batch show no foreground")
+        pick = fg[torch.randint(fg.numel(), (int(n),), generator=generator, device="cpu").to(fg.device)]
+        c = torch.cat([batch[f"target_{k}"][i].reshape(v * h * w, -1) for k in keys if f"target_{k}" in batch], -1)
+        points.append(X[pick])
+        colours.append(c[pick])
+    return torch.stack(points), torch.stack(colours)
