@@ -316,3 +316,25 @@ def test_input_camera_token_conditions_on_the_preprocessing_zoom():
         net.encode(img)
     with pytest.raises(ValueError, match="input_camera"):
         MoReMouseNet.from_config({**cfg, "input_camera": "pose"})
+
+
+def test_field_color_channels_give_colour_its_own_branch():
+    """With color_channels the features head reads only the last k triplane channels (through its
+    own trunk) and the density head only the others."""
+    from moremouse.models.field import MultiHeadMLPField
+
+    torch.manual_seed(0)
+    f = MultiHeadMLPField(8, width=16, trunk_layers=2, head_layers=1, color_channels=3)
+    tri = torch.randn(1, 3, 8, 16, 16, requires_grad=True)
+    pts = torch.rand(1, 50, 3) - 0.5
+    out = f(tri, pts, heads=["density", "features"])
+    assert out["density"].shape == (1, 50, 1) and out["features"].shape == (1, 50, 6)
+    g_color = torch.autograd.grad(out["features"].sum(), tri, retain_graph=True)[0]
+    g_density = torch.autograd.grad(out["density"].sum(), tri)[0]
+    assert g_color[:, :, :5].abs().sum() == 0 and g_color[:, :, 5:].abs().sum() > 0
+    assert g_density[:, :, 5:].abs().sum() == 0 and g_density[:, :, :5].abs().sum() > 0
+    with torch.no_grad():  # the in-place / blocked no-grad path gives the same values
+        again = f(tri, pts, heads=["density", "features"])
+    assert torch.allclose(again["features"], out["features"]) and torch.allclose(again["density"], out["density"])
+    with pytest.raises(ValueError, match="color_channels"):
+        MultiHeadMLPField(8, color_channels=8)

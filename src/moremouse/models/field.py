@@ -96,6 +96,10 @@ class MultiHeadMLPField(nn.Module):
         heads: which heads exist: ``density`` (1, raw: the renderer adds the bias and activation),
             ``features`` (3 + E, sigmoid), ``deformation`` (3, ``deformation_scale``·tanh, for DMTet),
             ``sdf`` (1, raw).
+        color_channels: 0 [paper: one trunk for every head]; k > 0 (ours): the last k triplane
+            channels feed a trunk of their own (same depth and width) under the ``features`` head,
+            the other channels the shared trunk of the geometry heads, so colour and embedding do
+            not compete with density for the trunk's units and the planes' channels.
 
     forward(triplanes (B,3,C,H,W), points (B,N,3), heads=None) -> dict of (B, N, k) tensors named
     like the heads (``heads`` picks a subset, so NeRF rendering skips the deformation head).
@@ -104,8 +108,10 @@ class MultiHeadMLPField(nn.Module):
     def __init__(self, in_channels: int, radius: float = 0.87, aggregate: str = "concat", width: int = 64,
                  trunk_layers: int = 10, head_layers: int = 1, embedding_channels: int = 3,
                  heads: Sequence[str] = ("density", "features", "deformation"), deformation_scale: float = 1.0 / 64,
-                 activation: str = "silu", point_channels: int = 0):
+                 activation: str = "silu", point_channels: int = 0, color_channels: int = 0):
         super().__init__()
+        if not 0 <= int(color_channels) < int(in_channels):
+            raise ConfigError(f"field color_channels must be in [0, in_channels={in_channels}), got {color_channels}")
         unknown = set(heads) - set(HEADS)
         if unknown or "density" not in heads and "sdf" not in heads:
             raise ConfigError(f"field heads must be drawn from {HEADS} and include density or sdf, got {list(heads)}")
@@ -118,11 +124,18 @@ class MultiHeadMLPField(nn.Module):
         self.radius, self.aggregate, self.embedding_channels = float(radius), aggregate, int(embedding_channels)
         self.deformation_scale = float(deformation_scale)
         self.point_channels = int(point_channels)
-        n_in = in_channels * (3 if aggregate == "concat" else 1) + self.point_channels
+        self.color_channels = int(color_channels)
+        planes = 3 if aggregate == "concat" else 1
+        n_in = (in_channels - self.color_channels) * planes + self.point_channels
         self.trunk = _mlp(n_in, width, trunk_layers, None, act)
+        self.color_trunk = None
+        if self.color_channels:
+            self.color_trunk = _mlp(self.color_channels * planes + self.point_channels, width, trunk_layers, None, act)
         d = width if trunk_layers > 0 else n_in
+        d_color = d if self.color_trunk is None or trunk_layers > 0 else self.color_channels * planes + self.point_channels
         outs = {"density": 1, "features": 3 + self.embedding_channels, "deformation": 3, "sdf": 1}
-        self.heads = nn.ModuleDict({h: _mlp(d, width, head_layers, outs[h], act) for h in heads})
+        self.heads = nn.ModuleDict({h: _mlp(d_color if h == "features" else d, width, head_layers, outs[h], act)
+                                    for h in heads})
 
     def forward(self, triplanes: Tensor, points: Tensor, heads: Optional[Sequence[str]] = None,
                 point_features: Optional[Tensor] = None) -> Dict[str, Tensor]:
@@ -152,13 +165,26 @@ class MultiHeadMLPField(nn.Module):
     def _forward(self, triplanes: Tensor, points: Tensor, names: Sequence[str], point_features: Optional[Tensor],
                  inplace: bool) -> Dict[str, Tensor]:
         """points (B, n, 3) -> {head: (B, n, k)}; ``inplace`` only without autograd."""
-        x = sample_triplanes(triplanes, points, self.radius, self.aggregate)
-        if self.point_channels:
-            x = torch.cat([x, point_features.to(x)], -1)
-        feats = _run(self.trunk, x, inplace)
+        if self.color_trunk is None:
+            x = sample_triplanes(triplanes, points, self.radius, self.aggregate)
+            if self.point_channels:
+                x = torch.cat([x, point_features.to(x)], -1)
+            feats = color = _run(self.trunk, x, inplace)
+        else:
+            k = triplanes.shape[2] - self.color_channels
+            geometry = [n for n in names if n != "features"]
+            feats = color = None
+            if geometry:
+                x = sample_triplanes(triplanes[:, :, :k], points, self.radius, self.aggregate)
+                x = torch.cat([x, point_features.to(x)], -1) if self.point_channels else x
+                feats = _run(self.trunk, x, inplace)
+            if "features" in names:
+                x = sample_triplanes(triplanes[:, :, k:], points, self.radius, self.aggregate)
+                x = torch.cat([x, point_features.to(x)], -1) if self.point_channels else x
+                color = _run(self.color_trunk, x, inplace)
         out = {}
         for name in names:
-            y = _run(self.heads[name], feats, inplace)
+            y = _run(self.heads[name], color if name == "features" else feats, inplace)
             if name == "features":
                 y = torch.sigmoid_(y) if inplace else torch.sigmoid(y)
             elif name == "deformation":

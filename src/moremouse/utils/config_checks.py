@@ -312,7 +312,7 @@ SCHEMAS: Dict[str, Tuple[str, ...]] = {
     "stage2.checkpoint": _CHECKPOINT,
     # = encoder, decoder, field, renderer + moremouse.models.reconstructor.HINT_KEYS (test_config_schemas)
     "model": ("encoder", "decoder", "field", "renderer", "render_resolution", "rays_per_view", "patch_size",
-              "patch_stride", "frame", "input_camera", "lift", "pretrained_triposr"),
+              "patch_stride", "frame", "input_camera", "lift", "pixel_encoder", "pretrained_triposr"),
     "loss": ("terms",),  # each term: {weight, name?, ...its constructor's arguments} (checked when built)
     "stage2.loss": ("terms",),
     "data": ("name", "root", "generation", "engine", "shard_range", "sample", "loader"),

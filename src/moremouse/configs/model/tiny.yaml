@@ -17,6 +17,8 @@ decoder:
   out_channels: 16
   upsample: 4          # -> triplanes 3 x 16 x 64 x 64 (32² gave ~2 texels across the body: blobs)
   gradient_checkpointing: false
+  base_planes: true    # ours, not in the paper: a learned input-independent triplane added to the output
+                       # (the randomly initialised transformer alone is slow to shape the planes; docs/results.md)
 field:
   name: multihead_mlp
   radius: 0.87
