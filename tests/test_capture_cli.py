@@ -56,7 +56,7 @@ def test_resume_after_interruption(tmp_path):
     assert stats["rendered"] == 0 and stats["skipped"] == 3
     assert kept == [p.stat().st_mtime_ns for p in sorted((out / "images").rglob("000001.png"))]
     assert first != [p.stat().st_mtime_ns for p in sorted((out / "images").rglob("000000.png"))]
-    assert not [n for _, _, ns in os.walk(out) for n in ns if n.startswith(".")]
+    assert not [n for _, _, ns in os.walk(out) for n in ns if n.startswith(".") and n != ".lock"]  # no temp files
     # a resumed frame equals a freshly rendered one (the pose sequence is deterministic)
     fresh = tmp_path / "fresh"
     run_capture(cfg, fresh)
@@ -123,3 +123,19 @@ def test_a_calibration_with_nan_or_singular_k_is_refused_before_any_frame(tmp_pa
         with pytest.raises(ValueError, match=message):
             run_capture({**_cfg(TINY), "calibration": str(calib)}, out)
         assert not (out / "capture.json").exists() and not (out / "images").exists()
+
+
+def test_a_second_capture_into_a_held_folder_is_refused(tmp_path):
+    """One capture at a time per folder: the second would sweep the first's temp files."""
+    from moremouse.errors import RunDirError
+    from moremouse.utils.output_folders import FolderLock
+
+    out = tmp_path / "cap"
+    out.mkdir()
+    holder = FolderLock(out, "moremouse-capture").acquire()
+    try:
+        with pytest.raises(RunDirError, match="in use by another moremouse-capture"):
+            run_capture(_cfg(TINY), out)
+    finally:
+        holder.release()
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]
