@@ -103,7 +103,9 @@ R_FAST = ["progress=false", "mesh.resolution=24", "mesh.coarse=8", "views.resolu
 
 
 def reconstruct(tmp: Path, *args: str, wait: bool = True):
-    return cli(tmp, "reconstruct", f"ckpt_path={tiny_ckpt(tmp)}", *R_FAST, f"hydra.run.dir={tmp / ('h%d' % time.monotonic_ns())}", *args, wait=wait)
+    hydra_dir = tmp / f"h{time.monotonic_ns()}"
+    return cli(tmp, "reconstruct", f"ckpt_path={tiny_ckpt(tmp)}", *R_FAST, f"hydra.run.dir={hydra_dir}", *args,
+               wait=wait)
 
 
 def overlap(tmp: Path, out: Path, start_first: Callable[[], subprocess.Popen], second: Callable[[], object],
@@ -217,7 +219,9 @@ def _(tmp):
             "data.generation.eval.max_frames=2", "eval.max_scenes=1"]
     r, _ = overlap(tmp, out, lambda: cli(tmp, "evaluate", *args, f"hydra.run.dir={tmp / 'h1'}", wait=False),
                    lambda: cli(tmp, "evaluate", *args, f"hydra.run.dir={tmp / 'h2'}"))
-    return (False, "the first run never took the folder") if r is None else one_line(r, "in use by another moremouse-eval")
+    if r is None:
+        return False, "the first run never took the folder"
+    return one_line(r, "in use by another moremouse-eval")
 
 
 def _frames(tmp: Path, n: int = 3) -> Path:
@@ -358,7 +362,8 @@ def main(argv: List[str]) -> int:
                 clean, detail = fn(Path(d))
             except Exception as exc:  # the probe itself failed: count it as bad, with the reason
                 clean, detail = False, f"probe error {type(exc).__name__}: {exc}"
-            results[name] = {"item": item, "clean": bool(clean), "detail": detail, "seconds": round(time.time() - t0, 1)}
+            results[name] = {"item": item, "clean": bool(clean), "detail": detail,
+                             "seconds": round(time.time() - t0, 1)}
         print(f"[{'clean' if clean else 'BAD  '}] #{item} {name}: {detail}", file=sys.stderr, flush=True)
     summary = {"clean": sum(r["clean"] for r in results.values()), "bad": sum(not r["clean"] for r in results.values()),
                "items": sorted({r["item"] for r in results.values()}), "cases": results}

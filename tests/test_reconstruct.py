@@ -204,7 +204,8 @@ def test_folder_with_bad_frames_resume_and_refusal(ckpt, tmp_path):
     reasons = {f["name"]: f["reason"] for f in s1["failed_frames"]}
     assert s1["ok"] == 1 and set(reasons) == {"b", "c", "d"} and s1["exit_code"] == 0
     assert "cannot read image" in reasons["b"] and "empty mask" in reasons["c"] and "size mismatch" in reasons["d"]
-    assert sorted(p.name for p in out.iterdir()) == [".lock", "a", "frames.json", "run.json"]  # nothing of failed frames
+    # nothing of the failed frames (.lock: the run's hold on the folder)
+    assert sorted(p.name for p in out.iterdir()) == [".lock", "a", "frames.json", "run.json"]
     frames = json.loads((out / "frames.json").read_text())["frames"]
     assert [f["status"] for f in frames] == ["ok", "failed", "failed", "failed"]
     # resume: a is skipped, the failed frames are tried again

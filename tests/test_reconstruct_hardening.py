@@ -257,5 +257,6 @@ def test_video_reason_keeps_whole_sentences():
                   "Error opening input files: Invalid data found when processing input\n")
     reason = video_error_reason(exc)
     head = reason.split("; ffmpeg: ")[0]
-    assert head.endswith("The video data may still be in the file") and "ffmpeg version" not in reason  # whole sentences
+    assert head.endswith("The video data may still be in the file")  # cut after a whole sentence
+    assert "ffmpeg version" not in reason
     assert reason.endswith("Error opening input files: Invalid data found when processing input")

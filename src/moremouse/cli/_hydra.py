@@ -212,7 +212,8 @@ def report_user_error(exc: BaseException) -> None:
     print(f"error: {line}", file=sys.stderr)
 
 
-def hydra_entry(config_name: str, snapshot: bool = True) -> Callable[[Callable[[DictConfig], object]], Callable[[], None]]:
+def hydra_entry(config_name: str,
+                snapshot: bool = True) -> Callable[[Callable[[DictConfig], object]], Callable[[], None]]:
     """Wrap ``fn(cfg)`` as a console-script main for ``configs/<config_name>.yaml``.
 
     A user error (:class:`moremouse.errors.MoReMouseError`, which includes unknown registry keys)

@@ -216,7 +216,8 @@ def video_error_reason(exc: BaseException) -> str:
     last = next((ln for ln in reversed(errors) if re.search(r"error|invalid|not found|no such|unsupported", ln, re.I)),
                 errors[-1] if errors else "")
     if last and last.lower() not in reason.lower():
-        reason = f"{reason.rstrip('.')}; ffmpeg: {_sentences(last, 200)}" if reason else f"ffmpeg: {_sentences(last, 200)}"
+        said = f"ffmpeg: {_sentences(last, 200)}"
+        reason = f"{reason.rstrip('.')}; {said}" if reason else said
     return reason or type(exc).__name__
 
 
