@@ -172,7 +172,7 @@ def overfit(cfg, n_scenes: int, steps: int, every: int, seed: int = 0):
         loss.backward()
         opt.step()
         if step % every == 0 or step == steps:
-            rec = {"step": step, "loss": round(float(loss), 5), "s": round(time.perf_counter() - t0, 1),
+            rec = {"step": step, "loss": round(float(loss.detach()), 5), "s": round(time.perf_counter() - t0, 1),
                    "fit": fit_scores(system, data, scenes[:8])}
             rec["grad"] = term_gradients(system, batch)
             if step == steps:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -100,3 +101,24 @@ def ball_root(tmp_path_factory):
                              source=BallSource())
     assert gen.run(progress=False)["complete"]
     return root
+
+
+@pytest.fixture(scope="session")
+def default_data_root(shared_cache):
+    """The embedded default's dense-view set (``experiment=full``: procedural mouse, data=tiny),
+    generated once into the shared test cache (about 40 s on 2 cores, with the body's embedding)."""
+    from unittest import mock
+
+    from hydra import compose, initialize_config_dir
+
+    from moremouse.configs import register_resolvers
+    from moremouse.data.datamodule import DenseViewDataModule
+
+    register_resolvers()
+    configs = Path(__file__).resolve().parents[1] / "src" / "moremouse" / "configs"
+    with mock.patch.dict(os.environ, {"MOREMOUSE_CACHE": str(shared_cache)}):
+        with initialize_config_dir(str(configs), version_base=None):
+            cfg = compose("train", overrides=["experiment=full", f"paths.cache_dir={shared_cache}"])
+        dm = DenseViewDataModule.from_config(cfg, progress=False)
+        dm.prepare_data()
+    return dm.root

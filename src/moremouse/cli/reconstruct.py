@@ -27,7 +27,12 @@ def run(cfg: DictConfig) -> dict:
     from ..reconstruct.runner import report, run_reconstruction
 
     rc = ReconstructConfig.from_any({k: v for k, v in cfg.items() if k not in ("hydra", "paths", "ckpt")})
-    rc.ckpt_path = resolve_ckpt(cfg)
+    rc.ckpt_path = resolve_ckpt(cfg, required=False)
+    if rc.ckpt_path is None:  # the weights the project trained and ships (moremouse.weights)
+        from ..weights import DEFAULT, released_checkpoint
+
+        rc.ckpt_path = str(released_checkpoint())
+        log.info("no ckpt_path given: using the released weights %r (%s)", DEFAULT, rc.ckpt_path)
     rc.out = str(cfg.get("out") or Path(cfg.paths.output_dir) / "reconstruct")
     summary = run_reconstruction(rc)
     print(report(summary))

@@ -5,7 +5,7 @@ defaults:
   - hydra: default
 
 task_name: reconstruct
-ckpt_path: null             # a moremouse-train checkpoint, e.g. RUN/checkpoints/last.ckpt
+ckpt_path: null             # a moremouse-train checkpoint (e.g. RUN/stage2/checkpoints/last.ckpt); null = the released weights (moremouse.weights)
 ckpt: null                  # deprecated alias of ckpt_path
 input: null                 # an image, a folder of images (sorted by name) or a video file
 pattern: null               # folder input: only the file names matching this glob, e.g. '*_orig.png'

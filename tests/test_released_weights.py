@@ -1,0 +1,92 @@
+"""The released tiny weights (moremouse.weights): the file loads, its hash matches its card, and
+it reproduces the card's check figures on the first held-out scenes of the embedded default."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from moremouse.utils.checkpoint import CheckpointError
+from moremouse.weights import DEFAULT, RELEASE_DIR, card, released_checkpoint, sha256
+
+#: the check figures are recomputed on this machine's CPU with the same code and data: they agree
+#: to float rounding; this bound covers BLAS differences between machines
+PSNR_TOL_DB, IOU_TOL = 0.05, 0.005
+
+
+def test_release_card_and_hash():
+    info = card()
+    path = released_checkpoint()  # verifies the sha256
+    assert path.stat().st_size <= 10 * 1024 * 1024 and info["bytes"] == path.stat().st_size
+    assert sha256(path) == info["sha256"]
+    for key in ("command", "commit", "config", "check"):
+        assert info[key], key
+
+
+def test_release_loads_weights_only():
+    from moremouse.baselines.moremouse_method import load_network
+    from moremouse.utils.checkpoint import load_torch_file
+
+    raw = load_torch_file(released_checkpoint(), "checkpoint")  # torch.load(weights_only=True)
+    assert set(raw) == {"hyper_parameters", "state_dict"}
+    net = load_network(str(released_checkpoint()))
+    assert net.num_parameters()["total"] > 0
+
+
+def test_a_damaged_release_is_refused(tmp_path, monkeypatch):
+    import moremouse.weights as weights
+
+    for name in (f"{DEFAULT}.json", card()["file"]):
+        shutil.copy(RELEASE_DIR / name, tmp_path / name)
+    with open(tmp_path / card()["file"], "r+b") as f:
+        f.seek(100)
+        f.write(b"\x00" * 16)
+    monkeypatch.setattr(weights, "RELEASE_DIR", tmp_path)
+    with pytest.raises(CheckpointError, match="sha256"):
+        weights.released_checkpoint()
+    with pytest.raises(CheckpointError, match="no released weights"):
+        weights.card("nope")
+
+
+@pytest.mark.slow
+def test_release_reproduces_its_check_figures(default_data_root):
+    from moremouse.evaluation.release import release_check_figures
+
+    info = card()
+    got = release_check_figures(str(released_checkpoint()), str(default_data_root))
+    assert got["settings"] == info["check"]["settings"]
+    assert abs(got["psnr"] - info["check"]["psnr"]) < PSNR_TOL_DB, json.dumps(got)
+    assert abs(got["iou"] - info["check"]["iou"]) < IOU_TOL, json.dumps(got)
+
+
+@pytest.mark.slow
+def test_reconstruct_uses_the_released_weights_by_default(default_data_root, tmp_path, shared_cache):
+    """moremouse-reconstruct input=photo.png, no ckpt_path and no training: a mesh from the
+    released weights (a held-out synthetic render as the photo)."""
+    import os
+    import subprocess
+    import sys
+
+    import numpy as np
+    import trimesh
+    from PIL import Image
+
+    from moremouse.data.dataset import DenseViewDataset
+
+    ds = DenseViewDataset(str(default_data_root), "eval")
+    rgb = ds.reader.views(ds.indices[0], [0], ["rgb"])["rgb"][0]
+    photo = tmp_path / "photo.png"
+    Image.fromarray((np.clip(rgb, 0, 1) * 255).astype(np.uint8)).save(photo)
+    out = tmp_path / "out"
+    env = dict(os.environ, MOREMOUSE_CACHE=str(shared_cache), OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-c", "from moremouse.cli.reconstruct import main; main()", f"input={photo}",
+                        f"out={out}", "progress=false", f"hydra.run.dir={tmp_path / 'run'}"],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "released weights" in r.stdout + r.stderr
+    meshes = list(out.rglob("mesh.obj"))
+    assert meshes, sorted(p.name for p in out.rglob("*"))
+    mesh = trimesh.load(meshes[0], force="mesh")
+    assert len(mesh.faces) > 100
