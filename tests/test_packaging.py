@@ -42,3 +42,15 @@ def test_wheel_contains_experiments(installed):
     exp = installed / "moremouse" / "configs" / "experiment"
     names = {p.stem for p in exp.glob("*.yaml")}
     assert {"full", "no_embedding", "smoke"} <= names
+
+
+def test_wheel_ships_the_released_weights(installed):
+    """moremouse-reconstruct's default checkpoint is package data: a non-editable install has the
+    weights and their card, with the card's hash."""
+    import json
+
+    released = installed / "moremouse" / "weights" / "released"
+    card = json.loads((released / "moremouse_tiny.json").read_text())
+    from moremouse.weights import sha256
+
+    assert sha256(released / card["file"]) == card["sha256"]
