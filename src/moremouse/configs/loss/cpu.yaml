@@ -24,3 +24,6 @@ terms:
     weight: 3.0
   ssim:
     weight: 1.0
+  surface_color:     # ours, not in the paper: the field's colour (RGB + embedding) at 2048 target-surface
+    weight: 1.0      # points per scene, lifted from the target depth (loss `surface_color`)
+    samples: 2048

@@ -28,6 +28,8 @@ field:
   head_layers: 1
   embedding_channels: 3
   heads: [density, features, deformation]
+  color_channels: 8    # ours, not in the paper: the last 8 triplane channels feed a colour trunk of their own
+                       # under the features head (RGB + embedding), the other 8 the geometry heads' trunk
 renderer:
   name: nerf
   radius: 0.87
