@@ -90,3 +90,27 @@ def test_reconstruct_uses_the_released_weights_by_default(default_data_root, tmp
     assert meshes, sorted(p.name for p in out.rglob("*"))
     mesh = trimesh.load(meshes[0], force="mesh")
     assert len(mesh.faces) > 100
+
+
+@pytest.mark.slow
+def test_released_embedding_is_not_flat(default_data_root):
+    """The released network's embedding beats the best flat colour (the mean foreground colour of
+    the truth) inside the true mask on held-out views: a flat embedding (issue #19) fails this."""
+    import torch
+
+    from moremouse.baselines.moremouse_method import MoReMouseMethod
+    from moremouse.data.dataset import DenseViewDataset, cameras_from_sample
+    from moremouse.metrics.embedding import masked_psnr
+
+    method = MoReMouseMethod(ckpt_path=str(released_checkpoint()))
+    ds = DenseViewDataset(str(default_data_root), "eval", num_target_views=None, input_size=[64, 64],
+                          deterministic=True)
+    gains = []
+    for i in range(2):
+        sample = ds[i]
+        pred = method.predict(sample["input_rgb"], sample["input_mask"], cameras_from_sample(sample, "target"),
+                              input_camera=cameras_from_sample(sample, "input", preprocessed=True))
+        emb, mask = sample["target_embedding"], sample["target_mask"]
+        flat = ((emb * mask).sum((0, 1, 2)) / mask.sum()).expand_as(emb)
+        gains.append(float((masked_psnr(pred["embedding"], emb, mask) - masked_psnr(flat, emb, mask)).mean()))
+    assert min(gains) > 1.0, gains
