@@ -148,10 +148,10 @@ def test_loss_configs_compose(no_trunk):
         CompositeLoss.from_config(paper)  # the paper config refuses a random trunk
     # the CPU objective: the paper's terms, LPIPS off, a stronger mask term, plus D-SSIM
     wc = {k: v.weight for k, v in cpu.terms.items()}
-    assert wc.pop("ssim") > 0 and wc == {**w, "lpips": 0.0, "mask_bce": 3.0}
+    assert wc.pop("ssim") > 0 and wc.pop("surface_color") > 0 and wc == {**w, "lpips": 0.0, "mask_bce": 3.0}
     assert {k: v.weight for k, v in cpu_noemb.terms.items()} == {k: v.weight for k, v in cpu.terms.items()}
     assert list(cpu.terms.mse.channels) == ["rgb", "embedding"] and list(cpu_noemb.terms.mse.channels) == ["rgb"]
-    assert set(CompositeLoss.from_config(cpu).terms) == {"mse", "mask_bce", "smooth_l1", "depth", "ssim"}
+    assert set(CompositeLoss.from_config(cpu).terms) == {"mse", "mask_bce", "smooth_l1", "depth", "ssim", "surface_color"}
 
 
 def test_lpips_missing_trunk_message(no_trunk, tmp_path):

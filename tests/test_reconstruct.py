@@ -38,13 +38,21 @@ DMTET = {"name": "dmtet", "radius": 0.87, "grid_resolution": 16, "export_resolut
          "sdf_source": "density", "sdf_bias": -3.0}
 
 
+def tiny_model_cfg():
+    """model=tiny with one shared trunk (``field.color_channels: 0``): the hand-set field below
+    routes the position through the shared trunk into every head."""
+    cfg = OmegaConf.load(TINY)
+    cfg.field.color_channels = 0
+    return cfg
+
+
 def ellipsoid_net(semi=SEMI, frame="world", level=10.0, A=6.0, renderer=None):
     """The tiny model (random init) with its field replaced by: σ = exp(A - 1 - Σ w_k g(S p_k)),
     g(x) = x tanh(x/2), p = point / radius (so σ = ``level`` on the ellipsoid ``semi``); RGB_k =
     sigmoid(C S p_k), embedding_k = sigmoid(-C S p_(k+1 mod 3)). Every other input is ignored."""
     torch.manual_seed(0)
     over = {"frame": frame} if renderer is None else {"frame": frame, "renderer": renderer}
-    net = MoReMouseNet.from_config(OmegaConf.load(TINY), **over).eval()
+    net = MoReMouseNet.from_config(tiny_model_cfg(), **over).eval()
     fld, g = net.field, (lambda x: x * math.tanh(x / 2))
     w = [(A - 1 - math.log(level)) / g(S * a / fld.radius) for a in semi]
     lin = [m for m in fld.trunk if isinstance(m, torch.nn.Linear)]
@@ -80,7 +88,7 @@ def analytic_features(points, radius=0.87):
 
 def save_ckpt(net, path, **model_over):
     path.parent.mkdir(parents=True, exist_ok=True)
-    model = {**OmegaConf.to_container(OmegaConf.load(TINY)), **model_over}
+    model = {**OmegaConf.to_container(tiny_model_cfg()), **model_over}
     torch.save({"hyper_parameters": {"model": model},
                 "state_dict": {f"net.{k}": v for k, v in net.state_dict().items()}}, path)
     return path
