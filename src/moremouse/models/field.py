@@ -128,11 +128,10 @@ class MultiHeadMLPField(nn.Module):
         planes = 3 if aggregate == "concat" else 1
         n_in = (in_channels - self.color_channels) * planes + self.point_channels
         self.trunk = _mlp(n_in, width, trunk_layers, None, act)
-        self.color_trunk = None
-        if self.color_channels:
-            self.color_trunk = _mlp(self.color_channels * planes + self.point_channels, width, trunk_layers, None, act)
-        d = width if trunk_layers > 0 else n_in
-        d_color = d if self.color_trunk is None or trunk_layers > 0 else self.color_channels * planes + self.point_channels
+        n_color = self.color_channels * planes + self.point_channels
+        self.color_trunk = _mlp(n_color, width, trunk_layers, None, act) if self.color_channels else None
+        d = width if trunk_layers > 0 else n_in  # width of a trunk's output (its input without layers)
+        d_color = width if trunk_layers > 0 or not self.color_channels else n_color
         outs = {"density": 1, "features": 3 + self.embedding_channels, "deformation": 3, "sdf": 1}
         self.heads = nn.ModuleDict({h: _mlp(d_color if h == "features" else d, width, head_layers, outs[h], act)
                                     for h in heads})
@@ -162,26 +161,26 @@ class MultiHeadMLPField(nn.Module):
                  for i in range(0, n, block)]
         return {k: torch.cat([p[k] for p in parts], 1) for k in names}
 
+    def _trunk(self, trunk: nn.Sequential, triplanes: Tensor, points: Tensor, point_features: Optional[Tensor],
+               inplace: bool) -> Tensor:
+        """Triplane samples of ``points`` (+ their point features) through ``trunk``: (B, n, width)."""
+        x = sample_triplanes(triplanes, points, self.radius, self.aggregate)
+        if self.point_channels:
+            x = torch.cat([x, point_features.to(x)], -1)
+        return _run(trunk, x, inplace)
+
     def _forward(self, triplanes: Tensor, points: Tensor, names: Sequence[str], point_features: Optional[Tensor],
                  inplace: bool) -> Dict[str, Tensor]:
         """points (B, n, 3) -> {head: (B, n, k)}; ``inplace`` only without autograd."""
         if self.color_trunk is None:
-            x = sample_triplanes(triplanes, points, self.radius, self.aggregate)
-            if self.point_channels:
-                x = torch.cat([x, point_features.to(x)], -1)
-            feats = color = _run(self.trunk, x, inplace)
-        else:
+            feats = color = self._trunk(self.trunk, triplanes, points, point_features, inplace)
+        else:  # geometry heads: the first channels; features: the last color_channels, each through its trunk
             k = triplanes.shape[2] - self.color_channels
-            geometry = [n for n in names if n != "features"]
             feats = color = None
-            if geometry:
-                x = sample_triplanes(triplanes[:, :, :k], points, self.radius, self.aggregate)
-                x = torch.cat([x, point_features.to(x)], -1) if self.point_channels else x
-                feats = _run(self.trunk, x, inplace)
+            if any(n != "features" for n in names):
+                feats = self._trunk(self.trunk, triplanes[:, :, :k], points, point_features, inplace)
             if "features" in names:
-                x = sample_triplanes(triplanes[:, :, k:], points, self.radius, self.aggregate)
-                x = torch.cat([x, point_features.to(x)], -1) if self.point_channels else x
-                color = _run(self.color_trunk, x, inplace)
+                color = self._trunk(self.color_trunk, triplanes[:, :, k:], points, point_features, inplace)
         out = {}
         for name in names:
             y = _run(self.heads[name], color if name == "features" else feats, inplace)

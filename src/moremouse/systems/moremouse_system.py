@@ -163,9 +163,8 @@ def objective_inputs(pred: Dict[str, torch.Tensor], target: Dict[str, torch.Tens
     """(pred, target) of :meth:`_render_batch` -> what the loss terms see: the views flattened
     (B·V, h, w, C), the per-scene values (B,) and the surface samples (B, n, C) kept as they are."""
     p, t = with_scene_terms(flatten_views(pred), pred), flatten_views(target)
-    for key in ("surface_features",):
-        if key in pred and key in target:
-            p[key], t[key] = pred[key], target[key]
+    if "surface_features" in pred and "surface_features" in target:
+        p["surface_features"], t["surface_features"] = pred["surface_features"], target["surface_features"]
     return p, t
 
 
