@@ -4,6 +4,13 @@ failure-isolated, with ``frames.json`` kept current (layout: :mod:`moremouse.rec
 Exit status (``main``): 0 when at least one frame is reconstructed or already complete, 1 when every
 frame failed, 2 for a user error before any frame ran (bad config, missing checkpoint / input, an
 ``out`` that belongs to another run).
+
+Keypoints: a frame record with a ``"keypoints"`` entry (the estimator's record,
+:mod:`moremouse.reconstruct.keypoint_outputs`) is stored in its ``frame.json`` in the JSON form of
+:func:`~moremouse.reconstruct.keypoint_outputs.keypoints_json`; at the end of a run, when any frame
+of the run (reconstructed now, or complete from an earlier run) has keypoints, the per-run files
+(``keypoints.csv``, ``keypoints_dannce.mat``, ``keypoints.slp``, ``keypoints_smoothed.csv`` for a
+video or a folder of more than one frame, ``keypoints_info.json``) are written into ``out``.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from typing import Any, Dict, List, Optional
 from ..errors import ConfigError, MoReMouseError, RunDirError, one_line
 from .config import ReconstructConfig
 from .inputs import Frame, InputSet
+from .keypoint_outputs import keypoints_from_json, keypoints_json, write_run_keypoints
 from .masks import MaskSource
 from .pipeline import EmptyMeshError, FramePipeline, Timer
 from ..utils.output_folders import lock_output_folder, writable_folder
@@ -90,6 +98,7 @@ class Run:
         self.record = {"format": RUN_FORMAT, "network": _network_id(self.net), "input": str(self.inputs.path.resolve()),
                        "settings": settings, "checkpoint": str(cfg.ckpt_path) if cfg.ckpt_path else None}
         self.records: List[Dict[str, Any]] = []
+        self.keypoint_files: Dict[str, Path] = {}
 
     def frame(self, fr: Frame) -> Dict[str, Any]:
         """Reconstruct (or skip) one frame; never raises for a bad frame."""
@@ -107,6 +116,8 @@ class Run:
                 res = self.pipeline.run(rgb, mask, tmp, timer)
                 rec.update(status="ok", reason=None, image_size=[rgb.shape[1], rgb.shape[0]], mask_source=mask_src,
                            notes=fr.notes, **res, timings=timer.done())
+                if rec.get("keypoints") is not None:  # checked; numpy arrays -> JSON
+                    rec["keypoints"] = keypoints_json(rec["keypoints"])
                 write_json(tmp / FRAME_JSON, rec)
         except KeyboardInterrupt:
             raise
@@ -118,9 +129,37 @@ class Run:
         return rec
 
     def write_frames_json(self) -> None:
+        extra = {"keypoint_files": sorted(p.name for p in self.keypoint_files.values())} if self.keypoint_files else {}
         write_json(self.out / "frames.json", {"format": RUN_FORMAT, "checkpoint": self.record["checkpoint"],
                                               "input": self.record["input"], "frames": self.records,
-                                              "summary": frames_summary(self.records)})
+                                              "summary": frames_summary(self.records), **extra})
+
+    def write_keypoints(self) -> Dict[str, Path]:
+        """The per-run keypoint files of this run's frames (none when no frame has keypoints).
+        A frame whose stored keypoints cannot be read counts as a frame without keypoints."""
+        frames, sources, indices = [], [], []
+        for r in self.records:
+            if "index" not in r:  # the entry of a video that stopped decoding
+                continue
+            kp = None
+            if r["status"] in ("ok", "skipped") and r.get("keypoints") is not None:
+                try:
+                    kp = keypoints_from_json(r["keypoints"], f"keypoints of frame {r['name']}")
+                except MoReMouseError as exc:
+                    log.warning("frame %s: its keypoints are left out of the run files: %s", r["name"], one_line(exc))
+            frames.append((r["name"], kp))
+            sources.append(r["source"])
+            indices.append(int(r["index"]))
+        if not any(kp is not None for _, kp in frames):
+            return {}
+        video = self.inputs.kind == "video"  # a folder's frames: their position in this run (stride may change)
+        try:
+            return write_run_keypoints(self.out, frames, source=self.inputs.path if video else sources,
+                                       indices=indices if video else None,
+                                       smooth=self.inputs.kind in ("video", "folder") and len(frames) > 1)
+        except MoReMouseError as exc:  # the frames themselves are complete
+            log.warning("per-run keypoint files not written: %s", one_line(exc))
+            return {}
 
     def __call__(self) -> Dict[str, Any]:
         # one run at a time writes ``out`` (a second is refused in one line and never sweeps our partials)
@@ -152,7 +191,11 @@ class Run:
         bar.close()
         if not self.records:
             raise ConfigError(f"input {self.inputs.path} gave no frames")
+        self.keypoint_files = self.write_keypoints()
+        if self.keypoint_files:
+            self.write_frames_json()
         summary = frames_summary(self.records)
+        summary["keypoint_files"] = {k: str(p) for k, p in self.keypoint_files.items()}
         summary.update(out=str(self.out), resumed=resumed, exit_code=1 if summary["failed"] == summary["total"] else 0)
         return summary
 
@@ -168,6 +211,8 @@ def report(summary: Dict[str, Any]) -> str:
     lines = [f"{summary['ok']} reconstructed, {summary['skipped']} already complete, {summary['failed']} failed "
              f"of {summary['total']} frames -> {summary['out']}"]
     lines += [f"  failed {f['name']}: {f['reason']}" for f in summary["failed_frames"]]
+    if summary.get("keypoint_files"):
+        lines.append("keypoints: " + ", ".join(sorted(Path(p).name for p in summary["keypoint_files"].values())))
     return "\n".join(lines)
 
 

@@ -6,7 +6,11 @@ Layout::
     OUT/run.json              what made this folder: network fingerprint, input, output settings
     OUT/frames.json           every frame of the last run: status, reason, timings (rewritten after each frame)
     OUT/<frame>/frame.json    a finished frame's record (its presence marks the frame complete)
-    OUT/<frame>/...           mesh.{obj,ply,glb}, views.png, input.png, input_mask.png, mask.png, turntable.*
+    OUT/<frame>/...           mesh.{obj,ply,glb}, views.png, input.png, input_mask.png, mask.png, turntable.*,
+                              keypoints.{csv,png} (when the frame has keypoints)
+    OUT/keypoints*            the run's keypoints, written at the end of a run when any frame has them:
+                              keypoints.csv, keypoints_dannce.mat, keypoints.slp, keypoints_smoothed.csv,
+                              keypoints_info.json (moremouse.reconstruct.keypoint_outputs)
 
 A frame is built in ``OUT/.<frame>.partial-<pid>/`` and renamed to ``OUT/<frame>/`` only when all of
 its files are written, so a frame folder is always complete; a failed or interrupted frame leaves
