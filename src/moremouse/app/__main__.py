@@ -1,0 +1,6 @@
+"""``python -m moremouse.app`` = ``moremouse-app``."""
+
+from .cli import main
+
+if __name__ == "__main__":
+    main()
