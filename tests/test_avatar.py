@@ -9,11 +9,10 @@ import torch
 from moremouse.avatar import AGAMAvatar, AvatarLoss, ModulatedConv2d, StyleUNet, build_uv_layout
 from moremouse.avatar.evaluate import mask_bbox, score_views, summarise
 from moremouse.avatar.loss import masked_tv
-from moremouse.avatar.rotations import orthonormalise, quat_mul, rotmat_to_quat
 from moremouse.avatar.uv_layout import texel_attributes
-from moremouse.body.lbs import axis_angle_to_matrix
 from moremouse.cameras import dannce_like_rig
-from moremouse.render.gaussians import covariance_3d, quat_to_rotmat
+from moremouse.geometry.rotations import axis_angle_to_matrix, orthonormalise, quat_to_matrix
+from moremouse.render.gaussians import covariance_3d
 
 BODY = {"name": "procedural", "target_vertices": 600}
 
@@ -107,8 +106,8 @@ def test_gaussian_rotation_is_blended_lbs_rotation_times_predicted(avatar):
                                    pose)
     q_pred = avatar._layout().gather(maps["rotation"])[0] + torch.tensor([1.0, 0, 0, 0])
     R_lbs = orthonormalise(avatar.texel_transforms(pose)[0, :, :, :3])
-    R_n = quat_to_rotmat(avatar.quat_rest)  # +z onto the rest face normal (surfel start)
-    assert torch.allclose(quat_to_rotmat(g["quats"][0]), R_lbs @ quat_to_rotmat(q_pred) @ R_n, atol=1e-4)
+    R_n = quat_to_matrix(avatar.quat_rest)  # +z onto the rest face normal (surfel start)
+    assert torch.allclose(quat_to_matrix(g["quats"][0]), R_lbs @ quat_to_matrix(q_pred) @ R_n, atol=1e-4)
     normals = torch.nn.functional.normalize(torch.linalg.cross(*(lambda p: (p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))(
         body.rest_vertices[body.faces[avatar.layout.face_id]])), dim=-1)
     ok = torch.isfinite(normals).all(-1)
@@ -236,16 +235,6 @@ def test_embedding_channels_rendered():
     assert out["embedding"].shape == (1, 28, 32, 3) and float(out["embedding"].max()) > 0.05
 
 
-def test_rotmat_quat_round_trip_and_product():
-    torch.manual_seed(0)
-    q = torch.nn.functional.normalize(torch.randn(200, 4), dim=-1)
-    q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
-    assert torch.allclose(rotmat_to_quat(quat_to_rotmat(q)), q, atol=1e-5)
-    a, b = q[:100], q[100:]
-    assert torch.allclose(quat_to_rotmat(quat_mul(a, b)), quat_to_rotmat(a) @ quat_to_rotmat(b), atol=1e-5)
-    M = quat_to_rotmat(a) * torch.tensor([1.1, 0.9, 1.0])  # a scaled rotation -> its rotation
-    assert torch.allclose(orthonormalise(M), quat_to_rotmat(a), atol=0.1)
-    assert torch.allclose(torch.det(orthonormalise(M)), torch.ones(100), atol=1e-5)
 
 
 def test_modulated_conv_is_a_conv_with_style_scaled_inputs():

@@ -2,24 +2,8 @@ import math
 
 import torch
 
-from moremouse.body.lbs import (axis_angle_to_matrix, forward_kinematics, lbs, matrix_to_axis_angle, rigid_inverse,
-                                tree_levels)
-
-
-def test_axis_angle_matches_hand_rotation_and_is_stable_at_zero():
-    R = axis_angle_to_matrix(torch.tensor([0.0, 0.0, math.pi / 2]))
-    assert torch.allclose(R, torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]), atol=1e-6)
-    z = torch.zeros(2, 3, requires_grad=True)
-    Rz = axis_angle_to_matrix(z)
-    assert torch.allclose(Rz, torch.eye(3).expand(2, 3, 3))
-    Rz[:, 0, 1].sum().backward()
-    assert torch.isfinite(z.grad).all() and torch.allclose(z.grad[:, 2], -torch.ones(2))
-    # seeded, angles below pi: at exactly pi the axis-angle of a rotation is ambiguous (±axis)
-    g = torch.Generator().manual_seed(0)
-    axis = torch.nn.functional.normalize(torch.randn(50, 3, generator=g), dim=-1)
-    aa = axis * (torch.rand(50, 1, generator=g) * 3.0)
-    R = axis_angle_to_matrix(aa)
-    assert torch.allclose(axis_angle_to_matrix(matrix_to_axis_angle(R)), R, atol=1e-5)
+from moremouse.body.lbs import forward_kinematics, lbs, rigid_inverse, tree_levels
+from moremouse.geometry.rotations import axis_angle_to_matrix
 
 
 def test_three_joint_chain_by_hand():

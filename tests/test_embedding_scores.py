@@ -21,6 +21,10 @@ def test_masked_psnr_scores_only_masked_pixels():
     assert out[0] == math.inf
     assert out[1].item() == pytest.approx(10 * math.log10(2.0), rel=1e-5)
     assert math.isnan(masked_psnr(pred, target, torch.zeros(2, 8, 8, 1))[0].item())
+    # float64 images are scored in float64 (a 1e-9 error is not rounded away to +inf)
+    half = target.double() + 0.5
+    fine = masked_psnr(half + 1e-9, half, mask)
+    assert fine.dtype == torch.float64 and fine[1].item() == pytest.approx(180.0, rel=1e-6)
 
 
 def test_nearest_vertices():

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from moremouse.body.fit_mesh import FitOptions, fit_body_to_mesh, target_for_body, trunk_joints, umeyama
+from moremouse.body.fit_mesh import MeshFitOptions, fit_body_to_mesh, target_for_body, trunk_joints, umeyama
 from moremouse.errors import ConfigError, InputError
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -106,9 +106,9 @@ def test_bad_inputs_are_one_line_errors(proc):
     with pytest.raises(InputError, match="NaN"):
         fit_body_to_mesh(proc, bad)
     with pytest.raises(ConfigError, match="unknown option"):
-        FitOptions.from_dict({"iters": 3})
+        MeshFitOptions.from_dict({"iters": 3})
     with pytest.raises(ConfigError, match="three integers"):
-        FitOptions.from_dict({"iterations": [1, 2]})
+        MeshFitOptions.from_dict({"iterations": [1, 2]})
     with pytest.raises(ConfigError, match="mm_per_unit"):
         fit_body_to_mesh(proc, target, mm_per_unit=0)
 
@@ -124,12 +124,10 @@ def test_trunk_joints_are_a_rooted_chain(proc):
 def mammal(assets_root):
     from moremouse.registry import build
 
-    if not (assets_root / "mammal_mouse" / "mouse_txt").is_dir():
-        pytest.skip("MAMMAL model not in the assets")
     return build("body", "mammal", drop_mouth_interior=True)
 
 
-@pytest.mark.assets
+@pytest.mark.assets("mammal_mouse/mouse_txt")
 def test_mammal_full_topology_target(mammal):
     """A 14522-vertex target (with the mouth interior) fits the 13060-vertex body."""
     from moremouse.registry import build
@@ -144,7 +142,7 @@ def test_mammal_full_topology_target(mammal):
     assert np.linalg.norm(v_full - target, axis=1).mean() < 0.6
 
 
-@pytest.mark.assets
+@pytest.mark.assets("mammal_mouse/mouse_txt", "real/markerless_mouse_1/frame0_mammal/mammal_fits_world_mm")
 def test_real_frame0_fit_residual(mammal, assets_root):
     from moremouse.capture.real import load_frame0_fit
 

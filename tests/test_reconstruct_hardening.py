@@ -221,11 +221,11 @@ def test_identical_frames_and_a_resumed_folder_get_the_same_masks(ckpt, tmp_path
 def test_a_decompression_bomb_is_one_line(tmp_path, monkeypatch):
     from PIL import Image as PILImage
 
-    from moremouse.reconstruct.inputs import read_image, read_mask
+    from moremouse.reconstruct.inputs import read_mask, read_photo
 
     Image.fromarray(np.zeros((100, 100, 3), np.uint8)).save(tmp_path / "big.png")
     monkeypatch.setattr(PILImage, "MAX_IMAGE_PIXELS", 1000)  # 10000 pixels > 2 x the limit: PIL's error
-    for read, what in ((read_image, "image"), (read_mask, "mask")):
+    for read, what in ((read_photo, "image"), (read_mask, "mask")):
         with pytest.raises(InputError, match=f"{what} .*big.png is too large to read safely") as info:
             read(tmp_path / "big.png")
         assert "\n" not in str(info.value)

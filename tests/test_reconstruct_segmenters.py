@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from moremouse.errors import ConfigError, InputError
-from moremouse.reconstruct.inputs import InputSet, MaskFolder, read_image, read_mask
+from moremouse.reconstruct.inputs import InputSet, MaskFolder, read_mask, read_photo
 from moremouse.reconstruct.masks import MaskSource, build_segmenter
 from moremouse.reconstruct.config import SegmenterConfig
 from moremouse.registry import REGISTRY
@@ -133,18 +133,18 @@ def test_image_modes(tmp_path):
     img, blob = blob_scene()
     rgba = np.dstack([img, (blob * 255).astype(np.uint8)])
     Image.fromarray(rgba).save(tmp_path / "a.png")
-    rgb, alpha, notes = read_image(tmp_path / "a.png")
+    rgb, alpha, notes = read_photo(tmp_path / "a.png")
     assert rgb.shape == img.shape and np.array_equal(alpha > 0.5, blob) and notes["mode"] == "RGBA"
     Image.fromarray(img[..., 0]).save(tmp_path / "g.png")
-    rgb, alpha, notes = read_image(tmp_path / "g.png")
+    rgb, alpha, notes = read_photo(tmp_path / "g.png")
     assert rgb.shape == img.shape and alpha is None and notes["converted"] == "grayscale to RGB"
     assert np.array_equal(rgb[..., 1], img[..., 0])
     Image.fromarray((img[..., 0].astype(np.uint16) * 257)).save(tmp_path / "g16.png")
-    rgb16, _, _ = read_image(tmp_path / "g16.png")
+    rgb16, _, _ = read_photo(tmp_path / "g16.png")
     assert np.abs(rgb16[..., 0].astype(int) - img[..., 0]).max() <= 1
     (tmp_path / "bad.png").write_bytes(b"not a png")
     with pytest.raises(InputError, match="cannot read image"):
-        read_image(tmp_path / "bad.png")
+        read_photo(tmp_path / "bad.png")
 
 
 def test_mask_files(tmp_path):

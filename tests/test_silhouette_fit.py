@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from moremouse.baselines.silhouette_fit_core import JointAngles, PosedTemplate, place
-from moremouse.body.lbs import axis_angle_to_matrix
 from moremouse.cameras import PAPER_FOV_DEG, Cameras, look_at
 from moremouse.cameras.rigs import intrinsics_from_fov
 from moremouse.errors import ConfigError, InputError
+from moremouse.geometry.rotations import axis_angle_to_matrix
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

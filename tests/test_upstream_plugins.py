@@ -172,8 +172,9 @@ def test_placement_general_image_map_keeps_the_input_view_projection():
 
 
 def test_gaussian_placement_rotates_and_scales_covariances():
+    from moremouse.geometry.rotations import matrix_to_quat
     from moremouse.render.gaussians import covariance_3d
-    from moremouse_upstream.alignment import Placement, rotmat_to_quat
+    from moremouse_upstream.alignment import Placement
 
     g = torch.Generator().manual_seed(0)
     q = torch.nn.functional.normalize(torch.randn(5, 4, generator=g), dim=-1)
@@ -184,7 +185,7 @@ def test_gaussian_placement_rotates_and_scales_covariances():
     out = p.gaussians(torch.zeros(5, 3), q, s)
     want = 1.7 ** 2 * Rp @ covariance_3d(q, s) @ Rp.T
     assert torch.allclose(covariance_3d(out["quats"], out["scales"]), want, atol=1e-5)
-    assert torch.allclose(covariance_3d(rotmat_to_quat(Rp)[None], torch.ones(1, 3)), torch.eye(3)[None], atol=1e-5)
+    assert torch.allclose(covariance_3d(matrix_to_quat(Rp)[None], torch.ones(1, 3)), torch.eye(3)[None], atol=1e-5)
 
 
 def test_input_conversion_and_output_rendering_helpers():

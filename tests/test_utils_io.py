@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from moremouse.utils.images import save_png, tile_grid, to_uint8
+from moremouse.errors import ConfigError
+from moremouse.utils.images import background_color, save_png, tile_grid, to_uint8
 from moremouse.utils.obj import read_obj_mesh
 
 # two triangles sharing an edge; the shared vertices have two UVs each (a UV seam)
@@ -72,3 +73,59 @@ def test_tile_grid_resizes_to_size():
     assert (g[1:5, 1:6] == 255).all() and (g[1:5, 7:12] == 0).all() and (g[0] == 255).all()
     with pytest.raises(ValueError, match="resample"):
         tile_grid([[a]], resample="cubic")
+
+
+def test_background_color_is_one_rule_for_every_user():
+    import torch
+
+    from moremouse.models.nerf_renderer import NeRFRenderer
+
+    assert background_color("white") == (1.0, 1.0, 1.0) and background_color("black") == (0.0, 0.0, 0.0)
+    assert background_color(0.25) == (0.25, 0.25, 0.25) == background_color([0.25])
+    assert background_color([0.86, 0.86, 0.87]) == (0.86, 0.86, 0.87)  # exact values, not float32-rounded
+    assert background_color(torch.tensor([0.0, 0.5, 1.0])) == (0.0, 0.5, 1.0)
+    assert background_color(np.array([1, 0, 0])) == (1.0, 0.0, 0.0)
+    for bad in ("pink", [0.1, 0.2], [0.1, 0.2, 0.3, 0.4], [0.0, 1.5, 0.0], -0.1, float("nan"), None):
+        with pytest.raises(ConfigError, match="background") as info:
+            background_color(bad)
+        assert isinstance(info.value, ValueError) and "\n" not in str(info.value)
+    # the network's renderer follows the same rule (grey levels and the [0, 1] range included)
+    assert NeRFRenderer(background=0.5).background == (0.5, 0.5, 0.5)
+    with pytest.raises(ConfigError, match="background"):
+        NeRFRenderer(background=[2.0, 0.0, 0.0])
+
+
+def test_one_decoder_for_data_images_and_photos(tmp_path):
+    """decode_image reads data images as stored and photos with their EXIF orientation; the
+    reconstruct inputs' photo reader is built on it (same pixels, uint8, alpha split off)."""
+    from PIL import ImageOps
+
+    from moremouse.errors import InputError
+    from moremouse.reconstruct.inputs import read_photo
+    from moremouse.utils.images import decode_image, read_image
+
+    rng = np.random.default_rng(0)
+    px = rng.integers(0, 256, (4, 6, 3), dtype=np.uint8)
+    im = Image.fromarray(px)
+    exif = im.getexif()
+    exif[0x0112] = 6  # "rotate 90° clockwise to display"
+    im.save(tmp_path / "turned.png", exif=exif)
+    stored, mode = decode_image(tmp_path / "turned.png")
+    assert mode == "RGB" and np.array_equal(to_uint8(stored), px)
+    shown = np.asarray(ImageOps.exif_transpose(Image.open(tmp_path / "turned.png")))
+    assert shown.shape == (6, 4, 3)
+    assert np.array_equal(to_uint8(decode_image(tmp_path / "turned.png", orient=True)[0]), shown)
+    rgb, alpha, notes = read_photo(tmp_path / "turned.png")
+    assert rgb.dtype == np.uint8 and np.array_equal(rgb, shown) and alpha is None and notes == {"mode": "RGB"}
+    # RGBA: the photo reader splits the alpha off; a fully opaque alpha is no mask
+    a = np.zeros((4, 6), np.uint8)
+    a[1:3, 2:5] = 255
+    Image.fromarray(np.dstack([px, a])).save(tmp_path / "rgba.png")
+    rgb, alpha, _ = read_photo(tmp_path / "rgba.png")
+    assert np.array_equal(rgb, px) and np.array_equal(alpha, a / 255.0)
+    assert np.array_equal(read_image(tmp_path / "rgba.png", channels=None)[..., 3], a / np.float32(255))
+    # one error wording for every reader
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG broken")
+    for read in (lambda p: read_image(p, "texture image"), read_photo):
+        with pytest.raises(InputError, match=r"cannot read (texture )?image .*bad.png: unknown or damaged"):
+            read(tmp_path / "bad.png")

@@ -28,11 +28,10 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..body.base import PoseParams
-from ..body.lbs import axis_angle_to_matrix
 from ..errors import ConfigError
+from ..geometry.rotations import axis_angle_to_matrix, matrix_to_quat, orthonormalise, quat_mul, quat_z_to
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
-from .rotations import orthonormalise, quat_mul, rotmat_to_quat
 from .styleunet import StyleUNet
 from .uv_layout import UVLayout, build_uv_layout
 
@@ -126,13 +125,11 @@ class AGAMAvatar(nn.Module):
 
     def _rest_normal_quats(self) -> Tensor:
         """(N,4) wxyz rotations taking +z onto each Gaussian's rest face normal."""
-        from ..render.gaussians.mesh_splat import quats_z_to
-
         p = self.body.rest_vertices[self.body.faces[self.layout.face_id]]
         n = F.normalize(torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), dim=-1)
         n = torch.where(torch.isfinite(n).all(-1, keepdim=True) & (n.norm(dim=-1, keepdim=True) > 0.5), n,
                         torch.tensor([0.0, 0.0, 1.0]))
-        return quats_z_to(n)
+        return quat_z_to(n)
 
     def _initial_colors(self, init_texture: Any, init_color: float) -> Tensor:
         """(N,3) colour logits: a texture (the body's, or ``init_texture`` by name / path) at each
@@ -212,7 +209,7 @@ class AGAMAvatar(nn.Module):
         mu = self.deform(T, self.uv_mu0 + offsets)  # μ' = D_Ψl(μ0 + Δμ)
         with torch.no_grad():
             R_g = axis_angle_to_matrix(pose.rotation)  # (B,3,3)
-            base = rotmat_to_quat(R_g[:, None] @ orthonormalise(T[..., :3].detach()))  # (B,N,4)
+            base = matrix_to_quat(R_g[:, None] @ orthonormalise(T[..., :3].detach()))  # (B,N,4)
         ident = torch.tensor([1.0, 0.0, 0.0, 0.0], device=mu.device, dtype=mu.dtype)
         quats = quat_mul(base, quat_mul(F.normalize(g["rotation"] + ident, dim=-1), self.quat_rest))
         s = pose.scale.reshape(-1, 1, 1)

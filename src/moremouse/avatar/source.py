@@ -26,10 +26,11 @@ from torch import Tensor, nn
 
 from ..body.base import BodyModel, PoseParams
 from ..cameras import PAPER_MM_TO_UNIT, Cameras
-from ..data.sources import COLOR_MAPPINGS, BackgroundSpec, background_color, centre_vertices
+from ..data.sources import COLOR_MAPPINGS, centre_vertices
 from ..data.generate import file_sha256
 from ..errors import ConfigError
 from ..registry import register
+from ..utils.images import BackgroundSpec, background_color
 
 
 def _body_key(cfg_or_body) -> str:
@@ -96,7 +97,7 @@ class AvatarSource(nn.Module):
         check_same_body(self.avatar.body, self.avatar.body_cfg, body, str(ckpt))
         self.body, self.poses = body, poses
         self.center, self.mm_to_unit, self.views_per_call = center, float(mm_to_unit), int(views_per_call)
-        self.register_buffer("background", background_color(background), persistent=False)
+        self.register_buffer("background", torch.tensor(background_color(background)), persistent=False)
         from ..embedding import vertex_embedding_colors
 
         vc = vertex_embedding_colors(body, **COLOR_MAPPINGS[color_mapping]).float().cpu()
@@ -131,10 +132,10 @@ class AvatarSource(nn.Module):
     @torch.no_grad()
     def render_scene(self, frame_index: int, cameras: Cameras) -> Dict[str, Tensor]:
         """{rgb, mask, depth, normal, embedding}: (N,H,W,C) float32 on the CPU (C = 3, 1, 1, 3, 3)."""
-        from ..render.gaussians.projection import quat_to_rotmat
+        from ..geometry.rotations import quat_to_matrix
 
         g = self.scene_gaussians(frame_index)
-        normals = quat_to_rotmat(g["quats"])[..., :, 2]  # (N,3) surfel axis
+        normals = quat_to_matrix(g["quats"])[..., :, 2]  # (N,3) surfel axis
         feats = torch.cat([g["colors"], self.embedding_colors.to(g["colors"]), normals], -1)
         cams = cameras.to(self.background.device)
         outs = []

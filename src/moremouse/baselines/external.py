@@ -86,7 +86,7 @@ class ExternalRenders(ReconstructionMethod):
 
     def __init__(self, root: str, label: Optional[str] = None, resize: bool = False, mask_threshold: float = 0.04,
                  generation: Any = None, body: Any = None, pose_prior: Any = None) -> None:
-        from ..data.sources import background_color
+        from ..utils.images import background_color
         from ..evaluation.export import dataset_id
 
         self.root = Path(root).expanduser()
@@ -108,7 +108,7 @@ class ExternalRenders(ReconstructionMethod):
                                      f"e.g. {', '.join(lacking[:3])} (give all or none)")
         self.has_embedding = not lacking
         self.resize, self.mask_threshold = bool(resize), float(mask_threshold)
-        self.background = background_color(self.manifest.get("background", "white")).float()
+        self.background = torch.tensor(background_color(self.manifest.get("background", "white")))
         self.label = label or f"external ({self.root.name})"
 
     # -- checks -------------------------------------------------------------------------------

@@ -20,14 +20,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ..body.lbs import axis_angle_to_matrix
 from ..cameras import Cameras
 from ..errors import ConfigError
+from ..geometry.rotations import axis_angle_to_matrix
 from ..registry import build_from_cfg, register
 from ..render.mesh import MeshRenderer
 from .base import ReconstructionMethod, input_view_mask
-from .silhouette_fit_core import (FitOptions, JointAngles, PosedTemplate, chamfer, initial_rotations, mask_points,
-                                  place)
+from .silhouette_fit_core import (JointAngles, PosedTemplate, SilhouetteFitOptions, chamfer, initial_rotations,
+                                  mask_points, place)
 
 
 @dataclass
@@ -47,9 +47,9 @@ class FitResult:
 
 
 class SilhouetteFitter:
-    """Batched multi-start fit of a :class:`PosedTemplate` to one mask (see :class:`FitOptions`)."""
+    """Batched multi-start fit of a :class:`PosedTemplate` to one mask (see :class:`SilhouetteFitOptions`)."""
 
-    def __init__(self, posed: PosedTemplate, angles: JointAngles, opts: FitOptions) -> None:
+    def __init__(self, posed: PosedTemplate, angles: JointAngles, opts: SilhouetteFitOptions) -> None:
         self.posed, self.angles, self.opts = posed, angles, opts
         self.renderer = MeshRenderer(soft_silhouette=True, soft_sigma=opts.soft_sigma, background=0.0)
         nv = posed.body.num_vertices
@@ -197,11 +197,12 @@ class SilhouetteFitBaseline(ReconstructionMethod):
                  chamfer_points: int = 256, scale_weight: float = 0.01, depth_weight: float = 0.1,
                  rotation_weight: float = 0.1, rotation_scale: float = 0.2, pose_weight: float = 0.01,
                  anchor: Optional[Sequence[float]] = (0.0, 0.0, 0.0)) -> None:
-        opts = FitOptions(num_yaws=num_yaws, pitches=list(pitches), steps=list(steps), resolutions=list(resolutions),
-                          keep=keep, lr=lr, soft_sigma=soft_sigma, chamfer_weight=chamfer_weight,
-                          chamfer_points=chamfer_points, scale_weight=scale_weight, depth_weight=depth_weight,
-                          rotation_weight=rotation_weight, rotation_scale=rotation_scale, pose_weight=pose_weight,
-                          anchor=None if anchor is None else [float(a) for a in anchor])
+        opts = SilhouetteFitOptions(num_yaws=num_yaws, pitches=list(pitches), steps=list(steps),
+                                    resolutions=list(resolutions), keep=keep, lr=lr, soft_sigma=soft_sigma,
+                                    chamfer_weight=chamfer_weight, chamfer_points=chamfer_points,
+                                    scale_weight=scale_weight, depth_weight=depth_weight,
+                                    rotation_weight=rotation_weight, rotation_scale=rotation_scale,
+                                    pose_weight=pose_weight, anchor=None if anchor is None else [float(a) for a in anchor])
         body_model = build_from_cfg("body", body)
         src = dict(source or {"name": "mesh_body"})
         self.source = build_from_cfg("scene_source", src, body=body_model, poses=body_model.rest_params(1),

@@ -21,34 +21,13 @@ import torch
 from torch import Tensor
 
 from ..body.base import BodyModel, PoseParams
-from ..body.lbs import axis_angle_to_matrix, quat_mul, skin_vertices
+from ..body.lbs import skin_vertices
 from ..body.pose_behaviours import joint_limits
 from ..errors import ConfigError
+from ..geometry.rotations import axis_angle_to_matrix, axis_angle_to_quat, quat_mul, quat_to_axis_angle
 
 #: canonical-frame delta components (pose prior convention)
 AXES = ("pitch", "roll", "yaw")
-
-
-def aa_to_quat(aa: Tensor) -> Tensor:
-    """(...,3) axis-angle -> (...,4) unit quaternions (w, x, y, z); finite gradient at 0."""
-    th2 = (aa * aa).sum(-1, keepdim=True)
-    small = th2 < 1e-8
-    th = torch.where(small, torch.ones_like(th2), th2).sqrt()
-    k = torch.where(small, 0.5 - th2 / 48.0, torch.sin(th / 2) / th)
-    w = torch.where(small, 1.0 - th2 / 8.0, torch.cos(th / 2))
-    return torch.cat([w, aa * k], -1)
-
-
-def quat_to_aa(q: Tensor) -> Tensor:
-    """(...,4) unit quaternions -> (...,3) axis-angle with angle in [0, π]; finite gradient at 0."""
-    q = q * torch.where(q[..., :1] < 0, -1.0, 1.0)
-    w, v = q[..., :1], q[..., 1:]
-    s2 = (v * v).sum(-1, keepdim=True)
-    small = s2 < 1e-10
-    s = torch.where(small, torch.ones_like(s2), s2).sqrt()
-    wc = w.clamp_min(1e-6)
-    f = torch.where(small, 2.0 / wc * (1.0 - s2 / (3.0 * wc * wc)), 2.0 * torch.atan2(s, w) / s)
-    return v * f
 
 
 class JointAngles:
@@ -88,7 +67,7 @@ class JointAngles:
         self.gain, self.bias = 1.0 / ((hi - lo) * frac * (1 - frac)), torch.logit(frac)
         self.touched = (member > 0).any(0).nonzero().squeeze(1)  # joints whose θ changes
         self.rest_theta = body.rest_theta.detach().float().cpu()
-        self.q_rest = aa_to_quat(self.rest_theta[self.touched])
+        self.q_rest = axis_angle_to_quat(self.rest_theta[self.touched])
 
     @property
     def shape(self):
@@ -109,7 +88,7 @@ class JointAngles:
         ids = self.touched
         d = self.deltas(u)[:, ids]  # (B,n,3)
         local = torch.einsum("nji,bnj->bni", self.P[ids], d)  # Pᵀ δ
-        th = quat_to_aa(quat_mul(aa_to_quat(local), self.q_rest.expand(d.shape[0], -1, -1)))
+        th = quat_to_axis_angle(quat_mul(axis_angle_to_quat(local), self.q_rest.expand(d.shape[0], -1, -1)))
         base = self.rest_theta.expand(u.shape[0], -1, -1)
         return base.index_copy(1, ids, th)
 
@@ -160,7 +139,7 @@ def place(local: Tensor, R: Tensor, t: Tensor, log_s: Tensor) -> Tensor:
 
 
 @dataclass
-class FitOptions:
+class SilhouetteFitOptions:
     """Knobs of :class:`SilhouetteFitter` (see ``docs/silhouette_fit.md``; all ours)."""
 
     num_yaws: int = 8
@@ -229,5 +208,5 @@ def mask_points(fg: Tensor, max_points: int) -> Tensor:
     return idx.flip(1) + 0.5
 
 
-__all__ = ["AXES", "FitOptions", "chamfer", "JointAngles", "PosedTemplate", "aa_to_quat", "initial_rotations",
-           "mask_points", "place", "quat_mul", "quat_to_aa"]
+__all__ = ["AXES", "SilhouetteFitOptions", "chamfer", "JointAngles", "PosedTemplate", "initial_rotations", "mask_points",
+           "place"]

@@ -14,8 +14,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .base import BodyModel, BodyOutput, PoseParams, apply_global
-from .lbs import axis_angle_to_matrix, forward_kinematics, rigid_inverse, skin_vertices, tree_levels
+from .lbs import forward_kinematics, rigid_inverse, skin_vertices, tree_levels
 
 # logit(0.4): shifts MAMMAL's chest deformer sigmoid(x)*2+0.2 so that x = 0 gives scale 1.0
 CHEST_SHIFT = float(np.log(0.4 / 0.6))
@@ -123,9 +124,8 @@ class ArticulatedBody(BodyModel):
 
 
 def _rotvec_from_rot(R: np.ndarray) -> Tensor:
-    from scipy.spatial.transform import Rotation
-
-    return torch.as_tensor(Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec(), dtype=torch.float32)
+    """(J,3,3) rest rotations -> (J,3) float32 axis-angle (converted in double)."""
+    return matrix_to_axis_angle(torch.as_tensor(np.asarray(R), dtype=torch.float64)).to(torch.float32)
 
 
 def joint_regressor(names: Sequence[str], joint_names: Sequence[str], num_vertices: int,

@@ -140,7 +140,7 @@ class BodyModel(nn.Module, abc.ABC):
 
 def apply_global(points: Tensor, params: PoseParams) -> Tensor:
     """Ψ_g on (B,P,3) points: s · R(r) · X + t."""
-    from .lbs import axis_angle_to_matrix
+    from ..geometry.rotations import axis_angle_to_matrix
 
     R = axis_angle_to_matrix(params.rotation)  # (B,3,3)
     return params.scale[:, None, :] * torch.einsum("bij,bpj->bpi", R, points) + params.translation[:, None, :]

@@ -32,14 +32,15 @@ import torch
 from torch import Tensor
 
 from ..errors import ConfigError, InputError
+from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, nearest_axis_angle
 from .base import PoseParams
-from .lbs import axis_angle_to_matrix, forward_kinematics, skin_vertices, tree_levels
+from .lbs import forward_kinematics, skin_vertices, tree_levels
 
 TRUNK_GROUPS = ("root", "spine", "pelvis", "neck", "head")
 
 
 @dataclass
-class FitOptions:
+class MeshFitOptions:
     """Fit settings (all ours; the paper has no mesh fit).
 
     Attributes:
@@ -61,14 +62,14 @@ class FitOptions:
     history: int = 50
 
     @staticmethod
-    def from_dict(d: Optional[dict]) -> "FitOptions":
+    def from_dict(d: Optional[dict]) -> "MeshFitOptions":
         d = dict(d or {})
-        known = [f.name for f in fields(FitOptions)]
+        known = [f.name for f in fields(MeshFitOptions)]
         unknown = sorted(set(d) - set(known))
         if unknown:
             raise ConfigError(f"fit: unknown option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
                               f"known: {', '.join(known)}")
-        opts = FitOptions(**d)
+        opts = MeshFitOptions(**d)
         its = tuple(int(i) for i in opts.iterations)
         if len(its) != 3 or min(its) < 0:
             raise ConfigError(f"fit.iterations must be three integers >= 0 (global, trunk, all), got {opts.iterations}")
@@ -192,12 +193,6 @@ def trunk_joints(body) -> List[int]:
     return sorted(ids)
 
 
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()
-
-
 def _init_global(fitter: _Fitter, target: Tensor, trunk: List[int], init: Optional[PoseParams]):
     """(R0 (3,3), t (3,), log s (1,), δ (J,3), b (NB,)) starting values."""
     J = fitter.body.num_joints
@@ -212,7 +207,7 @@ def _init_global(fitter: _Fitter, target: Tensor, trunk: List[int], init: Option
     p = init[0].to(device=fitter.dev, dtype=fitter.dtype)
     R_loc = axis_angle_to_matrix(p.theta[0])
     E = fitter.P @ R_loc @ fitter.rest_rot.transpose(-1, -2) @ fitter.P.transpose(-1, -2)  # exp(δ)
-    delta = torch.as_tensor(_rotvec(E.cpu().numpy()), dtype=fitter.dtype, device=fitter.dev)
+    delta = matrix_to_axis_angle(E.double()).to(fitter.dtype)
     return (axis_angle_to_matrix(p.rotation[0]), p.translation[0].clone(), p.scale[0].log(), delta,
             p.bone_lengths[0].clone())
 
@@ -239,7 +234,7 @@ def _lbfgs(params: List[Tensor], closure, max_iter: int, history: int) -> Tuple[
 class _Problem:
     """The parameters being fitted (float64 leaves) and the staged objective."""
 
-    def __init__(self, fitter: _Fitter, target: Tensor, opts: FitOptions, init: Optional[PoseParams]):
+    def __init__(self, fitter: _Fitter, target: Tensor, opts: MeshFitOptions, init: Optional[PoseParams]):
         from .pose_behaviours import joint_limits
 
         body, J = fitter.body, fitter.body.num_joints
@@ -309,13 +304,13 @@ def fit_body_to_mesh(body, vertices, faces=None, *, mm_per_unit: float = 1.0, in
         faces: optional (F,3) target faces, checked against the body's (same topology).
         mm_per_unit: mm per target unit (1: mm, e.g. DANNCE world; 180: dense-view scene units).
         init: optional PoseParams (batch 1) to start from instead of the Procrustes initialisation.
-        options: :class:`FitOptions` or a dict of its fields.
+        options: :class:`MeshFitOptions` or a dict of its fields.
         what: names the target in error messages.
     Returns:
         (PoseParams of batch 1 in the body's dtype, giving the target in mm; report dict with the
         vertex residual in mm (mean / median / rms / p95 / max), iterations, evaluations, seconds).
     """
-    opts = options if isinstance(options, FitOptions) else FitOptions.from_dict(options)
+    opts = options if isinstance(options, MeshFitOptions) else MeshFitOptions.from_dict(options)
     if not mm_per_unit > 0:
         raise ConfigError(f"mm_per_unit must be > 0, got {mm_per_unit}")
     t_start = time.perf_counter()
@@ -382,17 +377,13 @@ def _residuals(v: Tensor, target: Tensor) -> Dict[str, float]:
 
 def _to_pose_params(fitter: _Fitter, delta, bones, R_glob, t, log_s, dtype) -> PoseParams:
     """Canonical deltas and the global similarity -> PoseParams (θ = rotvec of the local rotations)."""
-    theta = _rotvec(fitter.local_rotations(delta).cpu().numpy())
-    rest = fitter.body.rest_theta.detach().double().cpu().numpy()
+    theta = matrix_to_axis_angle(fitter.local_rotations(delta).double().cpu())
     # a rotation vector near π has two spellings: keep the one nearest the rest θ (as the pose prior does)
-    ang = np.linalg.norm(theta, axis=-1, keepdims=True)
-    alt = theta - 2 * np.pi * theta / np.maximum(ang, 1e-12)
-    pick = (np.linalg.norm(alt - rest, axis=-1) < np.linalg.norm(theta - rest, axis=-1)) & (ang[:, 0] > 1e-6)
-    theta = np.where(pick[:, None], alt, theta)
+    theta = nearest_axis_angle(theta, fitter.body.rest_theta.detach().double().cpu())
     as_t = lambda x: torch.as_tensor(np.asarray(x), dtype=dtype)[None]  # noqa: E731
     return PoseParams(theta=as_t(theta), bone_lengths=as_t(bones.cpu().numpy()),
-                      rotation=as_t(_rotvec(R_glob.cpu().numpy())), translation=as_t(t.cpu().numpy()),
+                      rotation=as_t(matrix_to_axis_angle(R_glob.double().cpu())), translation=as_t(t.cpu().numpy()),
                       scale=as_t([math.exp(float(log_s))]))
 
 
-__all__ = ["FitOptions", "fit_body_to_mesh", "fit_body_to_meshes", "target_for_body", "trunk_joints", "umeyama"]
+__all__ = ["MeshFitOptions", "fit_body_to_mesh", "fit_body_to_meshes", "target_for_body", "trunk_joints", "umeyama"]

@@ -1,4 +1,5 @@
-"""Rotations, forward kinematics over a joint tree, and linear blend skinning (pure torch).
+"""Forward kinematics over a joint tree and linear blend skinning (pure torch; the rotation
+conversions they are used with live in :mod:`moremouse.geometry.rotations`).
 
 Conventions (column vectors): a joint's local transform is ``L_j = [R_j | t_j]`` where ``t_j`` is
 the joint's offset from its parent expressed in the parent's frame; world transforms chain as
@@ -12,58 +13,6 @@ from typing import List, Optional, Sequence, Union
 
 import torch
 from torch import Tensor
-
-
-def skew(v: Tensor) -> Tensor:
-    """Cross-product matrix [v]_× of (...,3) vectors -> (...,3,3)."""
-    x, y, z = v.unbind(-1)
-    o = torch.zeros_like(x)
-    return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).reshape(*v.shape[:-1], 3, 3)
-
-
-def axis_angle_to_matrix(aa: Tensor) -> Tensor:
-    """Rodrigues' formula, (...,3) axis-angle -> (...,3,3) rotation matrices.
-
-    Uses sin(θ)/θ and (1-cos θ)/θ² with Taylor expansions near θ = 0, so the value and its
-    gradient are finite (and exact to float precision) at the zero rotation.
-    """
-    if aa.shape[-1] != 3:
-        raise ValueError(f"axis-angle tensors need a trailing dimension of 3, got shape {tuple(aa.shape)}")
-    th2 = (aa * aa).sum(-1, keepdim=True)[..., None]  # (...,1,1)
-    small = th2 < 1e-8
-    th2_safe = torch.where(small, torch.ones_like(th2), th2)
-    th = th2_safe.sqrt()
-    a = torch.where(small, 1.0 - th2 / 6.0, torch.sin(th) / th)
-    b = torch.where(small, 0.5 - th2 / 24.0, (1.0 - torch.cos(th)) / th2_safe)
-    K = skew(aa)
-    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand(K.shape)
-    return eye + a * K + b * (K @ K)
-
-
-def matrix_to_axis_angle(R: Tensor) -> Tensor:
-    """(...,3,3) rotation matrices -> (...,3) axis-angle (for analysis; uses the quaternion path)."""
-    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    w = (1.0 + tr).clamp_min(0).sqrt() / 2
-    x = (1.0 + R[..., 0, 0] - R[..., 1, 1] - R[..., 2, 2]).clamp_min(0).sqrt() / 2
-    y = (1.0 - R[..., 0, 0] + R[..., 1, 1] - R[..., 2, 2]).clamp_min(0).sqrt() / 2
-    z = (1.0 - R[..., 0, 0] - R[..., 1, 1] + R[..., 2, 2]).clamp_min(0).sqrt() / 2
-    x = torch.copysign(x, R[..., 2, 1] - R[..., 1, 2])
-    y = torch.copysign(y, R[..., 0, 2] - R[..., 2, 0])
-    z = torch.copysign(z, R[..., 1, 0] - R[..., 0, 1])
-    v = torch.stack([x, y, z], -1)
-    s = v.norm(dim=-1, keepdim=True)
-    ang = 2 * torch.atan2(s, w.unsqueeze(-1))
-    return torch.where(s > 1e-12, v / s.clamp_min(1e-12) * ang, 2 * v)
-
-
-def quat_mul(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product a ⊗ b of (...,4) wxyz quaternions (rotation b first, then a)."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([aw * bw - ax * bx - ay * by - az * bz,
-                        aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx,
-                        aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
 def make_transform(R: Tensor, t: Tensor) -> Tensor:
@@ -159,5 +108,5 @@ def lbs(local_rot: Tensor, offsets: Tensor, parents: Tensor, G_rest_inv: Tensor,
     return skin_vertices(A, rest_vertices, weights), G[..., :3, 3], A, G
 
 
-__all__ = ["skew", "axis_angle_to_matrix", "matrix_to_axis_angle", "quat_mul", "make_transform", "rigid_inverse",
-           "tree_levels", "forward_kinematics", "skinning_transforms", "skin_vertices", "lbs"]
+__all__ = ["make_transform", "rigid_inverse", "tree_levels", "forward_kinematics", "skinning_transforms", "skin_vertices",
+           "lbs"]

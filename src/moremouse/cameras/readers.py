@@ -9,13 +9,13 @@ So R = rᵀ and K = Kᵀ (K keeps DANNCE's non-zero skew).
 
 from __future__ import annotations
 
-import math
 from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
 from ..errors import InputError
+from ..geometry.rotations import axis_angle_to_matrix
 from ..utils.files import existing_file, read_json, read_toml
 from .camera import Cameras, check_calibration
 
@@ -75,17 +75,6 @@ def read_dannce_json(path: str, size=DANNCE_SIZE, dtype=torch.float32) -> Camera
     return check_calibration(_dannce_cameras(entries, size[0], size[1], dtype), path)
 
 
-def rodrigues(rvec: np.ndarray) -> np.ndarray:
-    """Axis-angle (3,) -> rotation matrix (3,3)."""
-    rvec = np.asarray(rvec, float).reshape(3)
-    th = float(np.linalg.norm(rvec))
-    if th < 1e-12:
-        return np.eye(3)
-    k = rvec / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * Kx + (1 - math.cos(th)) * Kx @ Kx
-
-
 def read_anipose_toml(path: str, dtype=torch.float32) -> Cameras:
     """Read an anipose ``calibration.toml`` ([cam_i] name, size, matrix, distortions, rotation, translation)."""
     _need(path)
@@ -99,7 +88,8 @@ def read_anipose_toml(path: str, dtype=torch.float32) -> Cameras:
             raise ValueError(f"cameras have different image sizes {sorted(sizes)}")
         (w, h), = sizes
         K = np.stack([np.asarray(c["matrix"], float) for c in cams])
-        R = np.stack([rodrigues(c["rotation"]) for c in cams])
+        rvecs = np.stack([np.asarray(c["rotation"], float).reshape(3) for c in cams])  # OpenCV Rodrigues vectors
+        R = axis_angle_to_matrix(torch.as_tensor(rvecs, dtype=torch.float64)).numpy()
         t = np.stack([np.asarray(c["translation"], float) for c in cams])
         dist = np.zeros((len(cams), 5))
         for i, c in enumerate(cams):

@@ -96,7 +96,7 @@ def _check_scale(body, paths, meshes, mm_per_unit: float) -> float:
 
 def run(cfg: DictConfig) -> dict:
     """Read ``mesh``, fit Ψ of ``body`` to it, write ``out`` + the report; returns the report."""
-    from ..body.fit_mesh import FitOptions, fit_body_to_meshes
+    from ..body.fit_mesh import MeshFitOptions, fit_body_to_meshes
     from ..embedding.mesh import load_mesh_file
     from ..registry import build_from_cfg
     from ..utils.config import plain_dict
@@ -105,9 +105,9 @@ def run(cfg: DictConfig) -> dict:
     check_config(cfg, ["fit_mesh"])
     out, report_path = _outputs(cfg)
     overwrite = bool(cfg.get("overwrite", False))
-    FitOptions.from_dict(plain_dict(cfg.get("fit")))  # the fit options, before any mesh is read
+    MeshFitOptions.from_dict(plain_dict(cfg.get("fit")))  # the fit options, before any mesh is read
     if cfg.get("warm_fit") is not None:
-        FitOptions.from_dict(plain_dict(cfg.warm_fit))
+        MeshFitOptions.from_dict(plain_dict(cfg.warm_fit))
 
     is_list = OmegaConf.is_list(cfg.mesh)
     paths = [str(m) for m in cfg.mesh] if is_list else [str(cfg.mesh)]

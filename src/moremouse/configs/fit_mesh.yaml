@@ -15,7 +15,7 @@ out: ???           # output .npz with the PoseParams fields (theta, bone_lengths
 report: null       # JSON report path; null = out with the suffix .json
 overwrite: false   # true: replace an existing out / report; false refuses them before the fit
 mm_per_unit: 1.0   # millimetres per mesh unit: 1 for DANNCE world mm, 180 for dense-view scene units
-fit:               # moremouse.body.fit_mesh.FitOptions
+fit:               # moremouse.body.fit_mesh.MeshFitOptions
   iterations: [30, 60, 1000]   # L-BFGS iterations: global (r, t, s), trunk joints, everything
   pose_weight: 1.0e-2          # weight of the mean squared canonical joint delta (rad²) against the
                                # mean squared vertex error (mm²)

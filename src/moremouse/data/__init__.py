@@ -5,7 +5,7 @@ from .preprocess import invert_points, preprocess_input, transform_intrinsics
 from .codec import FIELDS
 from .shards import ShardReader, read_manifest, write_shard
 from .plan import SceneSpec, plan_scenes, scene_cameras, shard_table
-from .sources import MeshBodySource, background_color
+from .sources import MeshBodySource
 from .generate import DenseViewGenerator, dataset_root, ensure_dataset
 from .dataset import DenseViewDataset, cameras_from_sample, collate_scenes
 
@@ -20,5 +20,5 @@ def __getattr__(name: str):
 
 __all__ = ["preprocess_input", "transform_intrinsics", "invert_points", "FIELDS", "ShardReader", "read_manifest",
            "write_shard", "SceneSpec", "plan_scenes", "scene_cameras", "shard_table", "MeshBodySource",
-           "background_color", "DenseViewGenerator", "dataset_root", "ensure_dataset", "DenseViewDataset",
+           "DenseViewGenerator", "dataset_root", "ensure_dataset", "DenseViewDataset",
            "cameras_from_sample", "collate_scenes", "DenseViewDataModule"]

@@ -9,7 +9,7 @@ inference; targets keep their original cameras since the mouse sits at the world
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -19,6 +19,7 @@ from torch.utils.data import Dataset, default_collate
 from ..errors import ConfigError, InputError
 from ..cameras import Cameras
 from ..registry import register
+from ..utils.images import background_color
 from .codec import FIELDS
 from .preprocess import preprocess_input, transform_intrinsics
 from .shards import ShardReader, read_manifest
@@ -109,15 +110,9 @@ class DenseViewDataset(Dataset):
 
     def _input_fields(self, rgb: Tensor, mask: Tensor, cams: Cameras, view: int) -> Dict[str, Tensor]:
         img, m, A = preprocess_input(rgb, mask, fraction=self.input_fraction, out_size=self.input_size,
-                                     background=_background_value(self.background))
+                                     background=torch.tensor(background_color(self.background)))
         return {"input_rgb": img, "input_mask": m, "input_transform": A, "input_K": cams.K[view],
                 "input_K_pre": transform_intrinsics(cams.K[view], A), "input_R": cams.R[view], "input_t": cams.t[view]}
-
-
-def _background_value(spec: Any) -> Any:
-    from .sources import background_color
-
-    return background_color(spec)
 
 
 def collate_scenes(samples: List[Dict[str, Tensor]]) -> Dict[str, Tensor]:

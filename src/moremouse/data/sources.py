@@ -8,7 +8,7 @@ registers another one).
 
 from __future__ import annotations
 
-from typing import Dict, Optional, Sequence, Union
+from typing import Dict, Optional
 
 import torch
 from torch import Tensor, nn
@@ -17,24 +17,7 @@ from ..errors import ConfigError
 from ..body.base import BodyModel, PoseParams
 from ..cameras import PAPER_MM_TO_UNIT, Cameras
 from ..registry import register
-
-BackgroundSpec = Union[str, float, Sequence[float]]
-
-
-def background_color(spec: BackgroundSpec) -> Tensor:
-    """(3,) RGB from ``"white"``, ``"black"``, a grey level or an RGB triple."""
-    if isinstance(spec, str):
-        table = {"white": 1.0, "black": 0.0}
-        if spec not in table:
-            raise ConfigError(f"background must be 'white', 'black', a grey level or an RGB triple, got {spec!r}")
-        spec = table[spec]
-    c = torch.as_tensor(spec, dtype=torch.float32).flatten()
-    if c.numel() == 1:
-        c = c.repeat(3)
-    if c.numel() != 3 or bool(((c < 0) | (c > 1)).any()):
-        raise ConfigError(f"background colour must be in [0,1] with 1 or 3 values, got {spec!r}")
-    return c
-
+from ..utils.images import BackgroundSpec, background_color
 
 #: embedding colour mappings (``data.generation.source.color_mapping``): options of
 #: :func:`moremouse.embedding.embedding_to_colors`
@@ -83,7 +66,7 @@ class MeshBodySource(nn.Module):
                               f"got {color_mapping!r}")
         self.body, self.poses, self.renderer = body, poses, renderer
         self.center, self.mm_to_unit = center, float(mm_to_unit)
-        self.register_buffer("background", background_color(background), persistent=False)
+        self.register_buffer("background", torch.tensor(background_color(background)), persistent=False)
         if embedding_colors is None:
             from ..embedding import vertex_embedding_colors
 

@@ -126,7 +126,7 @@ def frame_placement(frame: Dict[str, Any], cams_mm: Cameras, masks: Tensor, mode
 def _params_placement(params: Any, verts: Optional[Tensor]) -> Dict[str, Any]:
     """Exact placement from Ψ_g: X_local = Rᵀ (X - t) / s; the scene centre is the local vertex
     centroid when vertices are known (``center: centroid``), else the local origin."""
-    from ..body.lbs import axis_angle_to_matrix
+    from ..geometry.rotations import axis_angle_to_matrix
 
     R = axis_angle_to_matrix(params.rotation[:1].float())[0]
     t, s = params.translation[0].float(), float(params.scale.reshape(-1)[0])
@@ -158,7 +158,7 @@ class CaptureEvalSet:
     def __init__(self, root: str, cfg: CaptureEvalConfig, input_fraction: float, input_size: Sequence[int],
                  background: Any = "white", assets_root: Optional[str] = None) -> None:
         from ..capture.loader import CaptureSequence
-        from ..data.sources import background_color
+        from ..utils.images import background_color
 
         self.cfg, self.root = cfg, Path(root)
         self.seq = CaptureSequence(root, cfg.cameras, cfg.frames)
@@ -169,7 +169,7 @@ class CaptureEvalSet:
         self.segmenter = self._segmenter(cfg.segmenter)
         if self.segmenter is None and not self.seq.has_masks:
             raise InputError(f"{root}: the capture has no masks; give real.segmenter={{name: <segmenter key>}}")
-        self.bg = background_color(background)
+        self.bg = torch.tensor(background_color(background))
         self.input_fraction, self.input_size = float(input_fraction), tuple(int(x) for x in input_size)
         self.assets_root = assets_root
         self.items: List[CaptureItem] = []

@@ -21,7 +21,7 @@ from torch import Tensor
 
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
-from ..data.sources import background_color
+from ..utils.images import background_color
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ def shuffled_index(i: int, n: int) -> int:
 
 def blank_input(sample: Mapping[str, Tensor], background: Any = "white") -> ControlInput:
     """The real input's mask and camera with every pixel set to the background colour."""
-    colour = background_color(background).to(sample["input_rgb"].dtype)
+    colour = torch.tensor(background_color(background), dtype=sample["input_rgb"].dtype)
     rgb = colour.expand_as(sample["input_rgb"]).clone()
     return ControlInput(rgb, sample["input_mask"].clone(), cameras_from_sample(sample, "input", preprocessed=True),
                         int(sample["scene"]))

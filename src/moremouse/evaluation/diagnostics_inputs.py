@@ -29,6 +29,7 @@ from torch import Tensor, nn
 from ..cameras import Cameras
 from ..data.dataset import DenseViewDataset, cameras_from_sample
 from ..metrics import mask_iou, paired_difference, psnr
+from ..metrics.embedding import masked_psnr
 from ..data.targets import resize_targets
 from .control_report import interval_better
 from .controls import ControlInput, blank_input, shuffled_input
@@ -239,16 +240,6 @@ def pose_variation(results: Sequence[SceneResult], tolerance: float = 0.1) -> Di
             "n_scene_pairs": pairs, "n_view_pairs": len(pred), "pred_empty_fraction": empty}
 
 
-def masked_psnr(pred: Tensor, target: Tensor, mask: Tensor) -> float:
-    """PSNR (data range 1) over the pixels where ``mask`` > 0.5; pred / target (H,W,C), mask
-    (H,W,1). NaN for an empty mask, inf for a perfect match."""
-    m = (mask[..., 0] > 0.5)
-    if not bool(m.any()):
-        return math.nan
-    mse = float(((pred.double() - target.double()) ** 2)[m].mean())
-    return math.inf if mse == 0 else -10.0 * math.log10(mse)
-
-
 def embedding_fidelity(results: Sequence[SceneResult], net: Optional[nn.Module] = None) -> Dict[str, Any]:
     """PSNR of the predicted embedding image inside the ground-truth mask, real vs blank input.
 
@@ -266,7 +257,7 @@ def embedding_fidelity(results: Sequence[SceneResult], net: Optional[nn.Module] 
         for i in range(len(r.target_views)):
             groups.append(r.scene)
             for name in vals:
-                vals[name].append(masked_psnr(r.preds[name].embedding[i], r.target["embedding"][i],
-                                              r.target["mask"][i]))
+                pred, target = r.preds[name].embedding[i][None].double(), r.target["embedding"][i][None]
+                vals[name].append(float(masked_psnr(pred, target, r.target["mask"][i][None])[0]))
     return {"available": True, "real": _finite_mean(vals["real"]), "blank": _finite_mean(vals["blank"]),
             "real_minus_blank": paired_difference(vals["real"], vals["blank"], True, groups)}

@@ -86,7 +86,7 @@ def preprocess_settings(net: Any, cfg: RealFrameConfig, ckpt_path: Optional[str]
     config, else the checkpoint run's data config, else 0.75 / the encoder's image size / white."""
     from omegaconf import OmegaConf
 
-    from ..data.sources import background_color
+    from ..utils.images import background_color
 
     run = run_config(ckpt_path)
 
@@ -106,7 +106,7 @@ def preprocess_settings(net: Any, cfg: RealFrameConfig, ckpt_path: Optional[str]
         out[key], out["sources"][key] = value, src
     out["input_fraction"] = float(out["input_fraction"])
     out["input_size"] = [int(x) for x in out["input_size"]]
-    out["background"] = background_color(out["background"]).tolist()
+    out["background"] = list(background_color(out["background"]))
     return out
 
 

@@ -32,13 +32,15 @@ EMBEDDING_KEYS = ("emb_psnr", "corr_mm")
 
 def masked_psnr(pred: Tensor, target: Tensor, mask: Tensor, threshold: float = 0.5) -> Tensor:
     """(B,H,W,C) x2, mask (B,H,W[,1]) -> (B,) PSNR (data range 1) over the pixels with mask >
-    threshold; NaN for an image without such pixels, +inf for an exact match."""
+    threshold; NaN for an image without such pixels, +inf for an exact match. Computed in float32,
+    or in float64 when an image is float64."""
     if pred.shape != target.shape or pred.dim() != 4:
         raise ValueError(f"masked_psnr: expected two (B,H,W,C) images of one shape, got {tuple(pred.shape)} "
                          f"and {tuple(target.shape)}")
-    m = (mask.reshape(pred.shape[:3]) > threshold).to(pred.dtype)[..., None]
+    dt = torch.promote_types(torch.promote_types(pred.dtype, target.dtype), torch.float32)
+    m = (mask.reshape(pred.shape[:3]) > threshold).to(dt)[..., None]
     count = m.sum((1, 2, 3)) * pred.shape[-1]
-    mse = (((pred.float() - target.float()) ** 2) * m).sum((1, 2, 3)) / count.clamp_min(1)
+    mse = (((pred.to(dt) - target.to(dt)) ** 2) * m).sum((1, 2, 3)) / count.clamp_min(1)
     out = 10.0 * torch.log10(1.0 / mse.clamp_min(1e-20))
     out = torch.where(mse == 0, torch.full_like(out, math.inf), out)
     return torch.where(count > 0, out, torch.full_like(out, math.nan))

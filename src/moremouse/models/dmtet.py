@@ -43,7 +43,8 @@ from ..registry import register
 from ..render.mesh.renderer import MeshRenderer
 from ..render.mesh.shading import face_normals
 from ..render.mesh.soft import edge_neighbors
-from .nerf_renderer import CameraBatch, _per_batch, background_color, background_tensor
+from ..utils.images import background_color
+from .nerf_renderer import CameraBatch, _per_batch, background_tensor
 
 SDF_SOURCES = ("density", "sdf")
 #: finest tet grid :meth:`DMTetRenderer.extract_mesh` builds (6·128³ = 12.6M tets, ~0.2 GB cached)

@@ -38,12 +38,12 @@ from torch.utils.checkpoint import checkpoint
 
 from ..cameras import Cameras
 from ..registry import register
+from ..utils.images import BackgroundSpec, background_color
 from .activations import density_activation as get_density_activation
 from .field import NO_GRAD_BLOCK
 from .occupancy import build_occupancy, lookup_cells
 from .rays import composite_weights, ray_sphere_intersect, sample_along_rays
 
-BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
 CameraBatch = Union[Cameras, Sequence[Cameras]]
 #: occupied samples per ray evaluated per marching round of the skipping path
 MARCH_STEP = 4
@@ -63,21 +63,10 @@ GRID_BUDGET = 0.5
 GRAD_BLOCK = NO_GRAD_BLOCK
 
 
-def background_color(bg: Union[str, Sequence[float], Tensor]) -> Tuple[float, float, float]:
-    """'white' | 'black' | (r, g, b) in [0, 1] -> an RGB triple."""
-    if isinstance(bg, str):
-        if bg not in BACKGROUNDS:
-            raise ValueError(f"background must be one of {sorted(BACKGROUNDS)} or an RGB triple, got {bg!r}")
-        return BACKGROUNDS[bg]
-    vals = [float(v) for v in (bg.tolist() if isinstance(bg, Tensor) else bg)]
-    if len(vals) != 3:
-        raise ValueError(f"background colour must have 3 values, got {vals}")
-    return tuple(vals)  # type: ignore[return-value]
-
-
-def background_tensor(background: Union[str, Sequence[float], Tensor, None], default: Tuple[float, float, float],
+def background_tensor(background: Optional[BackgroundSpec], default: Tuple[float, float, float],
                       dtype: torch.dtype, device: torch.device) -> Tensor:
-    """A render call's background (None: the renderer's ``default`` RGB triple) -> (3,) tensor."""
+    """A render call's background (None: the renderer's ``default`` RGB triple; else any
+    :func:`~moremouse.utils.images.background_color` setting) -> (3,) tensor."""
     return torch.tensor(background_color(default if background is None else background), dtype=dtype, device=device)
 
 

@@ -36,11 +36,12 @@ from torch import Tensor, nn
 
 from ..cameras import Cameras
 from ..errors import ConfigError
+from ..geometry.rotations import quat_to_matrix
 from ..registry import build_from_cfg, register
-from ..render.gaussians.projection import quat_to_rotmat
 from ..utils.config import plain_dict
+from ..utils.images import background_color
 from .gaussian_head import GAUSSIAN_HEADS
-from .nerf_renderer import CameraBatch, background_color, background_tensor, batch_cameras_pixels, composite_background
+from .nerf_renderer import CameraBatch, background_tensor, batch_cameras_pixels, composite_background
 from .point_decoder import PointDecoder
 from .reconstructor import TOKENS_ATTR
 
@@ -162,7 +163,7 @@ class TriplaneGaussianRenderer(nn.Module):
 
 def _normal_axes(quats: Tensor, scales: Tensor) -> Tensor:
     """(N,4) wxyz, (N,3) -> (N,3) unit world direction of each Gaussian's shortest axis."""
-    R = quat_to_rotmat(quats)  # columns: the Gaussian's axes in world coordinates
+    R = quat_to_matrix(quats)  # columns: the Gaussian's axes in world coordinates
     k = scales.argmin(-1)
     return torch.gather(R, 2, k.view(-1, 1, 1).expand(-1, 3, 1))[..., 0]
 

@@ -1,10 +1,12 @@
 """Inputs of ``moremouse-reconstruct``: one image, a folder of images, or a video; masks from a
 file, a folder (matched by file stem) or the image's own alpha channel.
 
-Pixels are numpy ``uint8`` RGB (H,W,3); masks float32 (H,W) in [0,1]. Grayscale images (L, I;16,
-1-bit, ...) are converted to RGB by repeating the gray channel; palette and LA images become RGB(A);
-an RGBA image keeps its alpha, which is used as the mask when none is given; EXIF orientation is
-applied. Videos are decoded with imageio (its ffmpeg plugin, from the ``imageio-ffmpeg`` package).
+Pixels are numpy ``uint8`` RGB (H,W,3); masks float32 (H,W) in [0,1]. Image files are decoded by
+the project's one decoder (:func:`moremouse.utils.images.decode_image`, with the EXIF orientation
+applied): grayscale images (L, I;16, 1-bit, ...) are converted to RGB by repeating the gray
+channel (16-bit ones scaled from their full range); palette and LA images become RGB(A); an RGBA
+image keeps its alpha, which is used as the mask when none is given. Videos are decoded with
+imageio (its ffmpeg plugin, from the ``imageio-ffmpeg`` package).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Dict, Iterator, List, Optional, Tuple
 import numpy as np
 
 from ..errors import ConfigError, InputError, InputNotFoundError
+from ..utils.images import decode_image, image_read_error, to_uint8
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
@@ -39,7 +42,7 @@ class Frame:
         """(rgb (H,W,3) uint8, alpha (H,W) float32 or None); InputError when unreadable."""
         if self.pixels is not None:
             return self.pixels, None
-        rgb, alpha, notes = read_image(self.path)
+        rgb, alpha, notes = read_photo(self.path)
         self.notes.update(notes)
         return rgb, alpha
 
@@ -55,16 +58,6 @@ def _to_uint8(a: np.ndarray) -> np.ndarray:
     return (np.clip(a.astype(np.float64) / top, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def _image_error(what: str, path: Path, exc: BaseException) -> InputError:
-    """The one-line error of an image that cannot be read (a decompression bomb: its size)."""
-    from PIL import Image
-
-    if isinstance(exc, Image.DecompressionBombError):
-        return InputError(f"{what} {path} is too large to read safely ({' '.join(str(exc).split())}); resize it "
-                          f"below {Image.MAX_IMAGE_PIXELS * 2} pixels")
-    return InputError(f"cannot read {what} {path}: {_sentences(str(exc))}")
-
-
 def _sentences(text: str, limit: int = 300) -> str:
     """``text`` on one line, cut at a sentence or word end (never mid-word) when longer than ``limit``."""
     text = " ".join(str(text).split())
@@ -75,30 +68,24 @@ def _sentences(text: str, limit: int = 300) -> str:
     return (cut[:end + 1] if end > limit // 3 else cut.rsplit(" ", 1)[0] + " ...").strip()
 
 
-def read_image(path: Path) -> Tuple[np.ndarray, Optional[np.ndarray], Dict[str, str]]:
-    """(rgb (H,W,3) uint8, alpha (H,W) float32 or None, notes) of an image file (see module doc)."""
-    from PIL import Image, ImageOps, UnidentifiedImageError
+#: PIL modes of single-channel images (read as RGB by repeating the channel)
+GRAY_MODES = ("1", "L", "I", "I;16", "I;16B", "I;16L", "F")
 
-    try:
-        with Image.open(path) as im:
-            im = ImageOps.exif_transpose(im)
-            im.load()
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
-        raise _image_error("image", path, exc) from None
-    notes = {"mode": im.mode}
-    if im.mode in ("P", "PA", "LA"):
-        im = im.convert("RGBA")
-    if im.mode in ("RGBA", "RGBa"):
-        a = np.asarray(im)
-        alpha = a[..., 3].astype(np.float32) / 255.0
-        return np.ascontiguousarray(a[..., :3]), (alpha if alpha.min() < 1.0 else None), notes
-    if im.mode in ("1", "L", "I", "I;16", "I;16B", "I;16L", "F"):
-        g = _to_uint8(np.asarray(im))
+
+def read_photo(path: Path) -> Tuple[np.ndarray, Optional[np.ndarray], Dict[str, str]]:
+    """(rgb (H,W,3) uint8, alpha (H,W) float32 or None when fully opaque, notes ``{"mode": PIL mode,
+    "converted": what was converted}``) of an input image file (see module doc)."""
+    arr, mode = decode_image(path, "image", orient=True)
+    notes = {"mode": mode}
+    if mode in GRAY_MODES:
         notes["converted"] = "grayscale to RGB"
-        return np.repeat(g[..., None], 3, -1), None, notes
-    if im.mode != "RGB":
-        im, notes["converted"] = im.convert("RGB"), f"{im.mode} to RGB"
-    return np.ascontiguousarray(np.asarray(im)), None, notes
+    elif mode not in ("RGB", "RGBA", "RGBa", "P", "PA", "LA"):
+        notes["converted"] = f"{mode} to RGB"
+    alpha = arr[..., -1] if arr.shape[-1] in (2, 4) else None
+    rgb = arr[..., :3] if arr.shape[-1] >= 3 else np.repeat(arr[..., :1], 3, -1)
+    if alpha is not None and alpha.min() >= 1.0:
+        alpha = None
+    return np.ascontiguousarray(to_uint8(rgb, rgb=False)), alpha, notes
 
 
 def read_mask(path: Path) -> np.ndarray:
@@ -114,7 +101,7 @@ def read_mask(path: Path) -> np.ndarray:
             else:
                 a = np.asarray(im if im.mode in ("I", "I;16", "F", "1") else im.convert("L"))
     except (OSError, UnidentifiedImageError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
-        raise _image_error("mask", path, exc) from None
+        raise image_read_error("mask", str(path), exc) from None
     if a.dtype == np.uint8 and a.max(initial=0) == 1:
         a = a * 255
     return _to_uint8(a).astype(np.float32) / 255.0
@@ -265,4 +252,4 @@ class MaskFolder:
         return self.by_stem[stem]
 
 
-__all__ = ["Frame", "InputSet", "MaskFolder", "read_image", "read_mask", "iter_video", "IMAGE_EXTS", "VIDEO_EXTS"]
+__all__ = ["Frame", "InputSet", "MaskFolder", "read_photo", "read_mask", "iter_video", "IMAGE_EXTS", "VIDEO_EXTS"]

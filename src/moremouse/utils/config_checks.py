@@ -222,7 +222,7 @@ _FIT_MESH = (
     Rule("mm_per_unit", "number", above=0),
     Rule("warm_start", "bool"),
     Rule("overwrite", "bool"),
-)  # the fit.* options: moremouse.body.fit_mesh.FitOptions
+)  # the fit.* options: moremouse.body.fit_mesh.MeshFitOptions
 
 #: rule groups by command
 GROUPS: Dict[str, Tuple[Rule, ...]] = {"data": _DATA, "eval": _EVAL, "train": _TRAIN + _STAGE2, "render": _RENDER,
@@ -365,7 +365,7 @@ _SCHEMA_GROUPS["train"] += ["avatar", "avatar.loss", "avatar_data", "avatar_data
 TOP_LEVEL: Dict[str, Tuple[str, ...]] = {
     # configs/train.yaml and its groups; avatar / avatar_data / holdout_camera: the AGAM experiments
     "train": ("task_name", "experiment_name", "seed", "system", "fg_ray_fraction", "ckpt_path", "checkpoint",
-              "final_eval", "eval_baselines", "paths", "body", "pose_prior", "data", "model", "loss", "optim",
+              "final_eval", "eval_baselines", "eval_viewpoint", "pose_estimator", "paths", "body", "pose_prior", "data", "model", "loss", "optim",
               "trainer", "stage2", "eval", "logger", "avatar", "avatar_data", "holdout_camera", "hydra"),
 }
 

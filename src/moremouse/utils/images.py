@@ -1,5 +1,6 @@
 """Image helpers shared by previews, captures and validation grids: uint8 conversion, tiling, atomic
-PNG, and reading images at their full bit depth with one-line errors naming the file."""
+PNG, reading images at their full bit depth with one-line errors naming the file, and the one
+rule for a background colour setting (:func:`background_color`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from .files import existing_file
 from .paths import atomic_path
 
@@ -37,6 +38,38 @@ def to_uint8(img: ArrayLike, rgb: bool = True) -> np.ndarray:
     if img.shape[-1] == 1:
         img = np.repeat(img, 3, axis=-1)
     return img[..., :3]
+
+
+# -- background colours ----------------------------------------------------------------------------
+#: the named backgrounds
+BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
+BackgroundSpec = Union[str, float, Sequence[float], ArrayLike]
+
+
+def background_color(spec: BackgroundSpec) -> Tuple[float, float, float]:
+    """A background colour setting -> its RGB triple, every value in [0, 1].
+
+    The one rule for every ``background`` option (dense-view sources, renderers of the network,
+    model inputs, controls, external renders): a name (``"white"``, ``"black"``), one grey level,
+    or three values (list, tuple, array or tensor). Anything else (another name, 2 or 4 values, a
+    value outside [0, 1], NaN) is one :class:`~moremouse.errors.ConfigError` line (a ValueError)
+    naming the value. Callers that need a tensor make one: ``torch.tensor(background_color(bg))``.
+    """
+    if isinstance(spec, str):
+        if spec not in BACKGROUNDS:
+            raise ConfigError(f"background must be {' or '.join(map(repr, BACKGROUNDS))}, a grey level or an RGB "
+                              f"triple, got {spec!r}")
+        return BACKGROUNDS[spec]
+    raw = spec.detach().cpu().tolist() if hasattr(spec, "detach") else spec
+    try:
+        vals = np.asarray(raw if np.ndim(raw) == 0 else list(raw), dtype=np.float64).reshape(-1).tolist()
+    except (TypeError, ValueError):
+        vals = []
+    if len(vals) == 1:
+        vals = vals * 3
+    if len(vals) != 3 or not all(0.0 <= v <= 1.0 for v in vals):
+        raise ConfigError(f"background colour must be a name, a grey level or 3 values, each in [0, 1], got {spec!r}")
+    return (vals[0], vals[1], vals[2])
 
 
 def tile_grid(rows: Sequence[Sequence[ArrayLike]], pad: int = 2, pad_value: int = 255,
@@ -125,17 +158,32 @@ def decoder_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
 
 
-def _decode(data: bytes, name: str, what: str) -> np.ndarray:
-    """Image bytes -> float32 (H,W,C) in [0,1], C in 1..4, at the file's bit depth."""
-    from PIL import Image, UnidentifiedImageError
+def image_read_error(what: str, name: str, exc: BaseException) -> InputError:
+    """The one-line error of an image that cannot be decoded: ``cannot read <what> <name>: <why>``,
+    or, for an image over PIL's decompression-bomb limit, its size and the limit to resize below."""
+    from PIL import Image
+
+    if isinstance(exc, Image.DecompressionBombError):
+        return InputError(f"{what} {name} is too large to read safely ({' '.join(str(exc).split())}); resize it "
+                          f"below {Image.MAX_IMAGE_PIXELS * 2} pixels")
+    return InputError(f"cannot read {what} {name}: {decoder_error(exc)}")
+
+
+def _decode(data: bytes, name: str, what: str, orient: bool) -> Tuple[np.ndarray, str]:
+    """Image bytes -> (float32 (H,W,C) in [0,1], C in 1..4, at the file's bit depth; PIL mode)."""
+    from PIL import Image, ImageOps, UnidentifiedImageError
 
     try:
         with Image.open(io.BytesIO(data)) as im:
+            mode = im.mode
+            turned = orient and im.getexif().get(0x0112, 1) not in (0, 1)  # EXIF orientation tag
             deep = any(str(getattr(t, "args", "")).endswith(";16B") for t in im.tile)
-            if im.mode in ("RGB", "RGBA") and deep:
+            if mode in ("RGB", "RGBA") and deep and not turned:
                 arr = _decode_16bit_colour(data, name)
                 if arr is not None:
-                    return arr
+                    return arr, mode
+            if turned:
+                im = ImageOps.exif_transpose(im)
             if im.mode.startswith("I;16") or im.mode == "I":
                 arr = np.asarray(im).astype(np.float32) / 65535.0
             elif im.mode == "F":
@@ -144,11 +192,27 @@ def _decode(data: bytes, name: str, what: str) -> np.ndarray:
                 if im.mode not in ("L", "LA", "RGB", "RGBA"):
                     im = im.convert("RGBA" if "transparency" in im.info or "A" in im.mode else "RGB")
                 arr = np.asarray(im).astype(np.float32) / 255.0
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:  # PIL's decoder errors
-        raise InputError(f"{name}: not a readable {what} ({decoder_error(exc)})") from exc
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+        raise image_read_error(what, name, exc) from exc  # PIL's decoder errors, in one line
     if arr.size == 0:
         raise InputError(f"{name}: empty {what} (shape {arr.shape})")
-    return np.clip(arr if arr.ndim == 3 else arr[..., None], 0.0, 1.0)
+    return np.clip(arr if arr.ndim == 3 else arr[..., None], 0.0, 1.0), mode
+
+
+def decode_image(src: ImageSource, what: str = "image", name: Optional[str] = None,
+                 orient: bool = False) -> Tuple[np.ndarray, str]:
+    """The project's one image decoder: a file (or its bytes) -> (float32 (H,W,C) in [0,1] at the
+    file's full bit depth, the file's PIL mode).
+
+    ``C`` is 1 (grey), 2 (grey + alpha), 3 (RGB) or 4 (RGBA): palette images become RGB, or RGBA
+    when they have transparency; other modes (CMYK, 1-bit, ...) become RGB. 16-bit PNGs keep all
+    16 bits (16-bit colour needs OpenCV, else it is read at 8 bits with a warning). ``orient``:
+    apply the EXIF orientation tag, as for a photo (data images, such as renders, textures and
+    masks, are read as stored). A missing, undecodable, oversized or empty image is one
+    :class:`~moremouse.errors.InputError` line naming it (``what``, and ``name`` or the path).
+    """
+    data, label = _image_bytes(src, what, name)
+    return _decode(data, label, what, orient)
 
 
 def _channels(arr: np.ndarray, channels: Optional[int]) -> np.ndarray:
@@ -172,8 +236,7 @@ def read_image(src: ImageSource, what: str = "image", channels: Optional[int] = 
     image in errors: a missing, unreadable or empty image is one
     :class:`~moremouse.errors.InputError` line.
     """
-    data, label = _image_bytes(src, what, name)
-    return _channels(_decode(data, label, what), channels)
+    return _channels(decode_image(src, what, name)[0], channels)
 
 
 def read_image_uint8(src: ImageSource, what: str = "image", channels: Optional[int] = 3,

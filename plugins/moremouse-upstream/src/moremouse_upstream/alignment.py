@@ -37,9 +37,9 @@ from typing import Dict, Sequence
 import torch
 from torch import Tensor
 
-from moremouse.body.lbs import quat_mul as quat_multiply  # wxyz Hamilton product, rotation a after b
 from moremouse.cameras import Cameras, look_at
 from moremouse.cameras.rigs import intrinsics_from_fov
+from moremouse.geometry.rotations import matrix_to_quat, quat_mul
 
 
 @dataclass(frozen=True)
@@ -87,25 +87,6 @@ def view_from_w2c(w2c: Tensor, fov_deg: float, size: int, opengl: bool = True) -
     return UpstreamView(R, t, float(fov_deg), int(size))
 
 
-def rotmat_to_quat(R: Tensor) -> Tensor:
-    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions wxyz (w >= 0)."""
-    m = R
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = torch.stack([
-        torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-        torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                     m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-        torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-    ], -2)  # (..., 4 candidates, 4): candidate i is 4·q·q_i (numerically best for the largest q_i)
-    best = cands.norm(dim=-1).argmax(-1, keepdim=True)
-    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
-    q = q / q.norm(dim=-1, keepdim=True)
-    return torch.where(q[..., :1] < 0, -q, q)
-
-
 @dataclass(frozen=True)
 class Placement:
     """The similarity ``X_scene = scale · R · X_up + t`` (R (3,3), t (3,))."""
@@ -124,8 +105,8 @@ class Placement:
 
     def gaussians(self, means: Tensor, quats: Tensor, scales: Tensor) -> Dict[str, Tensor]:
         """Upstream Gaussians (means (N,3), quats (N,4) wxyz, scales (N,3)) in the scene frame."""
-        q = rotmat_to_quat(self.R.to(means)).expand_as(quats)
-        return {"means": self.points(means), "quats": quat_multiply(q, quats), "scales": scales * self.scale}
+        q = matrix_to_quat(self.R.to(means)).expand_as(quats)
+        return {"means": self.points(means), "quats": quat_mul(q, quats), "scales": scales * self.scale}
 
     def cameras_to_upstream(self, cameras: Cameras) -> Cameras:
         """Scene-frame cameras as the same cameras in the upstream frame (to render an upstream
@@ -181,4 +162,4 @@ def place(view: UpstreamView, B: Tensor, input_camera: Cameras, off_axis: bool =
     return Placement(scale, R.float(), t.float())
 
 
-__all__ = ["UpstreamView", "Placement", "look_at_view", "view_from_w2c", "place", "rotmat_to_quat", "quat_multiply"]
+__all__ = ["UpstreamView", "Placement", "look_at_view", "view_from_w2c", "place"]

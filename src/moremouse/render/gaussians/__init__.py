@@ -12,12 +12,12 @@ the ``renderer`` key ``gaussians`` (a mesh splatted as one flat Gaussian per fac
 from .binning import bin_gaussians
 from .composite import composite_tiles
 from .gsplat_backend import gsplat_available, rasterize_gsplat
-from .projection import Projected, covariance_3d, project_gaussians, quat_to_rotmat
+from .projection import Projected, covariance_3d, project_gaussians
 from .rasterize import rasterize_torch
 from .reference import rasterize_bruteforce
 from .renderer import GaussianRenderer, resolve_backend
 from .mesh_splat import MeshSplatRenderer
 
 __all__ = ["GaussianRenderer", "MeshSplatRenderer", "Projected", "bin_gaussians", "composite_tiles", "covariance_3d",
-           "gsplat_available", "project_gaussians", "quat_to_rotmat", "rasterize_bruteforce",
+           "gsplat_available", "project_gaussians", "rasterize_bruteforce",
            "rasterize_gsplat", "rasterize_torch", "resolve_backend"]

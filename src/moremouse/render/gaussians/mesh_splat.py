@@ -19,21 +19,13 @@ from torch import Tensor
 
 from ...cameras import Cameras
 from ...errors import ConfigError
+from ...geometry.rotations import quat_z_to
 from ...registry import register
 from ..mesh.interp import sample_texture
 from ..mesh.shading import face_normals, vertex_normals
 from .renderer import GaussianRenderer
 
 Color = Union[float, Sequence[float], Tensor]
-
-
-def quats_z_to(normals: Tensor) -> Tensor:
-    """(F,3) unit normals -> (F,4) wxyz quaternions rotating +z onto each normal."""
-    w = 1.0 + normals[:, 2]
-    q = torch.stack([w, -normals[:, 1], normals[:, 0], torch.zeros_like(w)], -1)
-    flip = w < 1e-6  # normal = -z: half a turn about x
-    q = torch.where(flip[:, None], torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=q.dtype, device=q.device), q)
-    return F.normalize(q, dim=-1)
 
 
 def _face_colours(verts: Tensor, faces: Tensor, vertex_colors: Optional[Tensor], uvs: Optional[Tensor],
@@ -105,7 +97,7 @@ class MeshSplatRenderer:
         chans = [_face_colours(verts, faces, vertex_colors, uvs, uv_faces, texture), smooth_n]
         chans += [attributes[k].to(verts)[faces].mean(1) for k in names]
         sizes = [c.shape[-1] for c in chans]
-        out = self.splatter(tri.mean(1), quats_z_to(fn), scales, verts.new_full((faces.shape[0],), self.opacity),
+        out = self.splatter(tri.mean(1), quat_z_to(fn), scales, verts.new_full((faces.shape[0],), self.opacity),
                             torch.cat(chans, -1), cameras.to(verts.device))
         parts = out["colors"].split(sizes, dim=-1)  # premultiplied (no background given)
         alpha = out["alpha"]
@@ -118,4 +110,4 @@ class MeshSplatRenderer:
         return res
 
 
-__all__ = ["MeshSplatRenderer", "quats_z_to"]
+__all__ = ["MeshSplatRenderer"]

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ...geometry.rotations import quat_to_matrix
+
 #: Low-pass filter added to the 2D covariance diagonal (pixels²): every splat covers ~1 pixel.
 EPS2D = 0.3
 #: Splat extent in standard deviations along the major axis.
@@ -43,21 +45,9 @@ class Projected:
         return self.radii > 0
 
 
-def quat_to_rotmat(quats: Tensor) -> Tensor:
-    """(…,4) wxyz quaternions (normalised here) -> (…,3,3) rotation matrices."""
-    q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    w, x, y, z = q.unbind(-1)
-    R = torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], -1)
-    return R.reshape(q.shape[:-1] + (3, 3))
-
-
 def covariance_3d(quats: Tensor, scales: Tensor) -> Tensor:
     """Σ = R S Sᵀ Rᵀ. quats (N,4) wxyz, scales (N,3) -> (N,3,3)."""
-    M = quat_to_rotmat(quats) * scales[..., None, :]
+    M = quat_to_matrix(quats) * scales[..., None, :]
     return M @ M.transpose(-1, -2)
 
 

@@ -42,8 +42,10 @@ def perspective_correct(w: Tensor, z_f: Tensor) -> Tuple[Tensor, Tensor]:
     return q / zinv.unsqueeze(-1), 1.0 / zinv
 
 
-def pixel_centers(idx: Tensor, pixel_center: float, dtype: torch.dtype) -> Tensor:
-    """(P,3) (n, row, col) indices -> (P,2) pixel-centre coordinates (x, y)."""
+def pixel_xy(idx: Tensor, pixel_center: float, dtype: torch.dtype) -> Tensor:
+    """(P,3) (n, row, col) indices of covered pixels (``nonzero()`` of an (N,H,W) mask) -> (P,2)
+    coordinates (x, y) of their centres, ``pixel_center`` (0.5 or 0) past the integer corner.
+    (Flat ray-pixel indices have :func:`moremouse.models.rays.pixel_centers`.)"""
     return torch.stack([idx[:, 2], idx[:, 1]], -1).to(dtype) + pixel_center
 
 
@@ -62,7 +64,7 @@ def visible_samples(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, pixel_c
     vf = gfaces[g]  # (P,3)
     xy_f = xy.reshape(-1, 2)[vf]
     z_f = z.reshape(-1)[vf]
-    w = screen_barycentrics(xy_f, pixel_centers(idx, pixel_center, xy.dtype))
+    w = screen_barycentrics(xy_f, pixel_xy(idx, pixel_center, xy.dtype))
     bary, depth = perspective_correct(w, z_f)
     return vis, g, bary, depth
 

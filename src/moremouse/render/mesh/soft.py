@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ...errors import ConfigError
-from .interp import perspective_correct, pixel_centers, screen_barycentrics
+from .interp import perspective_correct, pixel_xy, screen_barycentrics
 
 
 class SoftCoverage(NamedTuple):
@@ -137,7 +137,7 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
     out_vis = dil & ~hard
     oidx = out_vis.nonzero()
     rows, fc = _window_pairs(gbuf, oidx, r)
-    tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_centers(oidx, pixel_center, xy.dtype)[rows])
+    tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_xy(oidx, pixel_center, xy.dtype)[rows])
     dpair = dist.amin(-1)
     dpix = _row_min(dpair, rows, oidx.shape[0], big)
     alpha = alpha.index_put((oidx[:, 0], oidx[:, 1], oidx[:, 2]), torch.sigmoid(-dpix / sigma))
@@ -169,7 +169,7 @@ def soft_coverage(xy: Tensor, z: Tensor, gfaces: Tensor, gbuf: Tensor, sigma: fl
             xf = xy.detach().reshape(-1, 2)[gfaces]
             area = (xf[:, 1, 0] - xf[:, 0, 0]) * (xf[:, 2, 1] - xf[:, 0, 1]) \
                 - (xf[:, 2, 0] - xf[:, 0, 0]) * (xf[:, 1, 1] - xf[:, 0, 1])
-        tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_centers(iidx, pixel_center, xy.dtype)[rows])
+        tri, dist, q = _edges(xy_flat, gfaces, fc, pixel_xy(iidx, pixel_center, xy.dtype)[rows])
         sil = _silhouette_edges(tri.detach(), q.detach(), fc, iidx[rows, 0], area, nbrs, hard, pixel_center)
         d_in = _row_min(torch.where(sil, dist, torch.full_like(dist, big)).amin(-1), rows, iidx.shape[0], big)
         alpha = alpha.index_put((iidx[:, 0], iidx[:, 1], iidx[:, 2]), torch.sigmoid(d_in / sigma))
