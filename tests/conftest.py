@@ -1,4 +1,15 @@
-"""Shared fixtures: real-asset lookup (skip when absent), small thread count for the 2-core CI."""
+"""Shared fixtures: the real-asset skip (the ``assets`` marker), small thread count for the 2-core CI.
+
+Tests that need the real assets (``../shared/assets``, or ``$MOREMOUSE_ASSETS``; see
+:func:`moremouse.utils.paths.assets_dir`) say so in one way: the ``assets`` marker, optionally
+with the paths below the asset folder they read::
+
+    @pytest.mark.assets("real/markerless_mouse_1/cameras.json")
+    def test_x(assets_root): ...
+
+Asking for the ``assets_root`` fixture applies the marker. :func:`pytest_runtest_setup` skips a
+marked test, before any of its fixtures run, with one reason naming what is missing.
+"""
 
 from __future__ import annotations
 
@@ -23,13 +34,47 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-@pytest.fixture(scope="session")
-def assets_root():
+ASSETS_HINT = "set MOREMOUSE_ASSETS or provide ../shared/assets"
+
+
+def missing_assets(item) -> list:
+    """What an item's ``assets`` markers need that is not there: [] when all is present, else
+    the absent paths (the asset folder itself when there is none)."""
     from moremouse.utils.paths import assets_dir
 
     root = assets_dir()
     if root is None:
-        pytest.skip("real assets not found (set MOREMOUSE_ASSETS or provide ../shared/assets)")
+        return ["the real-asset folder"]
+    needed = [str(rel) for mark in item.iter_markers("assets") for rel in mark.args]
+    return [rel for rel in dict.fromkeys(needed) if not (root / rel).exists()]
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that asks for the asset folder (``assets_root``, directly or through its fixtures)
+    needs the assets: it gets the ``assets`` marker, so ``-m "not assets"`` deselects it too."""
+    for item in items:
+        if "assets_root" in getattr(item, "fixturenames", ()) and item.get_closest_marker("assets") is None:
+            item.add_marker(pytest.mark.assets)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """The one asset skip: a test marked ``assets`` is skipped when the asset folder, or a path
+    its markers name, is absent."""
+    if item.get_closest_marker("assets") is None:
+        return
+    missing = missing_assets(item)
+    if missing:
+        pytest.skip(f"needs real assets: {', '.join(missing)} not found ({ASSETS_HINT})")
+
+
+@pytest.fixture(scope="session")
+def assets_root():
+    """The real-asset folder (tests asking for it are marked ``assets`` and skipped without it)."""
+    from moremouse.utils.paths import assets_dir
+
+    root = assets_dir()
+    assert root is not None, "assets_root outside an assets-marked test"
     return root
 
 
@@ -40,16 +85,6 @@ def pip_install_target(src, target, what: str):
     if r.returncode != 0:
         pytest.fail(f"{what} failed:\n{r.stderr[-3000:]}")
     return target
-
-
-def require_asset(rel: str):
-    """Path of an asset or skip the calling test with a reason."""
-    from moremouse.utils.paths import assets_dir
-
-    root = assets_dir()
-    if root is None or not (root / rel).exists():
-        pytest.skip(f"asset {rel} not available (set MOREMOUSE_ASSETS)")
-    return root / rel
 
 
 @pytest.fixture(scope="session")

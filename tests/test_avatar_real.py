@@ -8,20 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from moremouse.utils.paths import assets_dir
-
-pytestmark = pytest.mark.assets
-
 FRAME0 = "real/markerless_mouse_1/frame0_mammal"
+pytestmark = pytest.mark.assets(f"{FRAME0}/mammal_fits_world_mm/mouse_frame0.obj")
 SIZE = (64, 57)  # 1/10 of the 640x569 tiles
 QUICK_FIT = {"iterations": [0, 1, 1]}  # a rough fit: enough to test the plumbing, not the residual
 
 
 @pytest.fixture(scope="module")
 def real_pose_capture(tmp_path_factory):
-    root = assets_dir()
-    if root is None or not (root / FRAME0 / "mammal_fits_world_mm" / "mouse_frame0.obj").is_file():
-        pytest.skip("real markerless_mouse_1 frame-0 assets not found (set $MOREMOUSE_ASSETS)")
     from moremouse.capture.real_pose import import_frame0_with_pose
 
     tmp = tmp_path_factory.mktemp("real_pose")

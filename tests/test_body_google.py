@@ -5,7 +5,7 @@ from moremouse.utils.paths import assets_dir
 
 ROOT = assets_dir()
 GDIR = ROOT / "other" / "google_mouse_pose_analysis" if ROOT else None
-pytestmark = pytest.mark.skipif(GDIR is None or not GDIR.is_dir(), reason="shared google_mouse_pose_analysis asset absent")
+pytestmark = pytest.mark.assets("other/google_mouse_pose_analysis")
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,8 @@ from moremouse.utils.paths import assets_dir
 
 ROOT = assets_dir()
 MODEL = ROOT / "mammal_mouse" if ROOT else None
-pytestmark = pytest.mark.skipif(MODEL is None or not MODEL.is_dir(), reason="shared assets mammal_mouse/ not present")
+pytestmark = pytest.mark.assets("mammal_mouse")
+TEXTURE = "real/markerless_mouse_1/frame0_mammal/mammal_uv_texture_512_from_real_frames.png"
 
 
 @pytest.fixture(scope="module")
@@ -119,12 +120,11 @@ def test_missing_and_malformed_files(tmp_path):
         MammalMouse(model_dir=str(tmp_path / "nope"))
 
 
+@pytest.mark.assets(TEXTURE)
 def test_texture_path(tmp_path):
     from moremouse.body.mammal import MammalMouse
 
-    tex = ROOT / "real/markerless_mouse_1/frame0_mammal/mammal_uv_texture_512_from_real_frames.png"
-    if not tex.is_file():
-        pytest.skip(f"{tex} not present")
+    tex = ROOT / TEXTURE
     m = MammalMouse(model_dir=str(MODEL), drop_mouth_interior=True, texture_path=str(tex))
     assert m.texture.shape[-1] == 3 and m.texture.shape[0] == 512 and 0 <= float(m.texture.min())
     bad = tmp_path / "bad.png"

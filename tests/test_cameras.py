@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import require_asset
 from moremouse.cameras import (Cameras, dannce_like_rig, orthogonal_eval_rig, read_anipose_toml, read_cameras,
                                read_dannce_json, read_dannce_mat, sphere_rig)
 from moremouse.cameras.camera import distort_normalized, undistort_normalized
@@ -94,9 +93,14 @@ def test_bad_camera_files(tmp_path):
         read_cameras(str(tmp_path / "x.yaml"))
 
 
-def test_dannce_json_reproduces_labels():
-    cam_path = require_asset("real/markerless_mouse_1/cameras.json")
-    labels = np.load(require_asset("real/markerless_mouse_1/labels.npz"))
+MOUSE1 = "real/markerless_mouse_1"
+ANIPOSE = "real/sleap_min_session/calibration.toml"
+
+
+@pytest.mark.assets(f"{MOUSE1}/cameras.json", f"{MOUSE1}/labels.npz")
+def test_dannce_json_reproduces_labels(assets_root):
+    cam_path = assets_root / MOUSE1 / "cameras.json"
+    labels = np.load(assets_root / MOUSE1 / "labels.npz")
     cams = read_dannce_json(str(cam_path), dtype=torch.float64)
     X = torch.tensor(labels["keypoints3d_mm"], dtype=torch.float64).reshape(-1, 3)
     ok = torch.isfinite(X).all(-1)
@@ -108,16 +112,18 @@ def test_dannce_json_reproduces_labels():
     assert err.max() < 1e-6, float(err.max())
 
 
-def test_dannce_mat_matches_json():
-    mat = read_dannce_mat(str(require_asset("real/markerless_mouse_1/label3d_dannce.mat")), dtype=torch.float64)
-    js = read_dannce_json(str(require_asset("real/markerless_mouse_1/cameras.json")), dtype=torch.float64)
+@pytest.mark.assets(f"{MOUSE1}/label3d_dannce.mat", f"{MOUSE1}/cameras.json")
+def test_dannce_mat_matches_json(assets_root):
+    mat = read_dannce_mat(str(assets_root / MOUSE1 / "label3d_dannce.mat"), dtype=torch.float64)
+    js = read_dannce_json(str(assets_root / MOUSE1 / "cameras.json"), dtype=torch.float64)
     for a in ("K", "R", "t", "dist"):
         assert torch.allclose(getattr(mat, a), getattr(js, a), atol=1e-9), a
     assert mat.names == js.names == [f"Camera{i}" for i in range(1, 7)]
 
 
-def test_anipose_toml_reader():
-    cams = read_anipose_toml(str(require_asset("real/sleap_min_session/calibration.toml")), dtype=torch.float64)
+@pytest.mark.assets(ANIPOSE)
+def test_anipose_toml_reader(assets_root):
+    cams = read_anipose_toml(str(assets_root / ANIPOSE), dtype=torch.float64)
     assert len(cams) == 8 and (cams.width, cams.height) == (1280, 1024)
     # rotations are orthonormal, cameras see the arena centre (mean of camera-facing points) in front
     eye = torch.eye(3, dtype=torch.float64).expand(8, 3, 3)
@@ -218,10 +224,13 @@ def test_bad_calibrations_are_refused_by_every_reader(tmp_path, what, message, f
     assert len(read_cameras(str(path), size=(good.width, good.height))) == 3
 
 
-def test_real_calibrations_pass_the_check():
+REAL_CALIBRATIONS = (f"{MOUSE1}/label3d_dannce.mat", f"{MOUSE1}/cameras.json", ANIPOSE)
+
+
+@pytest.mark.assets(*REAL_CALIBRATIONS)
+def test_real_calibrations_pass_the_check(assets_root):
     from moremouse.cameras import check_calibration
 
-    for rel in ("real/markerless_mouse_1/label3d_dannce.mat", "real/markerless_mouse_1/cameras.json",
-                "real/sleap_min_session/calibration.toml"):
-        cams = read_cameras(str(require_asset(rel)))
+    for rel in REAL_CALIBRATIONS:
+        cams = read_cameras(str(assets_root / rel))
         assert check_calibration(cams, rel) is cams

@@ -5,24 +5,21 @@ import pytest
 import torch
 
 from moremouse.capture import CaptureSequence
-from moremouse.utils.paths import assets_dir
-
-pytestmark = pytest.mark.assets
 
 FRAME0 = "real/markerless_mouse_1/frame0_mammal"
+#: the tests of the imported capture need the frame-0 fit
+needs_fit = pytest.mark.assets(f"{FRAME0}/mammal_fits_world_mm/mouse_frame0.obj")
 
 
 @pytest.fixture(scope="module")
 def real_capture(tmp_path_factory):
-    root = assets_dir()
-    if root is None or not (root / FRAME0 / "mammal_fits_world_mm" / "mouse_frame0.obj").is_file():
-        pytest.skip("real markerless_mouse_1 frame-0 assets not found (set $MOREMOUSE_ASSETS)")
     from moremouse.capture.real import import_frame0_real
 
     out = tmp_path_factory.mktemp("real") / "mouse1_frame0"
     return import_frame0_real(out)
 
 
+@needs_fit
 def test_layout_and_sizes(real_capture):
     seq = CaptureSequence(real_capture)
     assert len(seq) == 1 and seq.frame_ids == [0]
@@ -37,6 +34,7 @@ def test_layout_and_sizes(real_capture):
     assert "fit-derived" in seq.meta["mask_source"]
 
 
+@needs_fit
 def test_fit_mask_lies_on_the_dark_mouse(real_capture):
     fr = CaptureSequence(real_capture).frame(0)
     mask = fr["masks"][..., 0] > 0.5
@@ -53,6 +51,7 @@ def test_fit_mask_lies_on_the_dark_mouse(real_capture):
         assert dark_in > dark_shift + 0.05, f"view {c}: mask no darker than beside it ({dark_in:.2f} vs {dark_shift:.2f})"
 
 
+@needs_fit
 def test_camera_subset_and_resume(real_capture):
     seq = CaptureSequence(real_capture, cameras=["Camera4", 1])
     fr = seq.frame(0)
@@ -65,11 +64,8 @@ def test_camera_subset_and_resume(real_capture):
     assert (real_capture / "done" / "000000").stat().st_mtime_ns == stamp
 
 
-def test_refuses_to_write_beside_assets():
-    root = assets_dir()
-    if root is None:
-        pytest.skip("assets not found")
+def test_refuses_to_write_beside_assets(assets_root):
     from moremouse.capture.real import import_frame0_real
 
     with pytest.raises(ValueError, match="inside the asset folder"):
-        import_frame0_real(root / "real" / "capture_here")
+        import_frame0_real(assets_root / "real" / "capture_here")

@@ -177,7 +177,7 @@ def test_vertex_embedding_colors_of_body(tmp_path, monkeypatch):
     assert torch.equal(vertex_embedding_colors(body, loss={"name": "stress", "iterations": 3}), c)
 
 
-@pytest.mark.assets
+@pytest.mark.assets("mammal_mouse/mouse_txt")
 def test_mammal_reduced_mesh(assets_root):
     d = assets_root / "mammal_mouse" / "mouse_txt"
     V = np.loadtxt(d / "vertices.txt")[np.loadtxt(d / "reduced_ids_1800.txt", dtype=np.int64)] * 100.0  # mm

@@ -25,7 +25,6 @@ from moremouse.evaluation.real_scene import (REQUIRED, canonical_rotation, load_
                                              resolve_assets)
 from moremouse.metrics import mask_iou
 from moremouse.models import MoReMouseNet
-from moremouse.utils.paths import assets_dir
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 TINY = Path(moremouse.configs.__file__).parent / "model" / "tiny.yaml"
@@ -38,12 +37,13 @@ def tiny_net(frame="world"):
     return MoReMouseNet.from_config(OmegaConf.load(TINY), frame=frame).eval()
 
 
+#: the real markerless_mouse_1 frame-0 files the loader reads
+needs_frame0 = pytest.mark.assets(*REQUIRED)
+
+
 @pytest.fixture(scope="module")
-def real_root():
-    root = assets_dir()
-    if root is None or any(not (root / r).exists() for r in REQUIRED):
-        pytest.skip("real markerless_mouse_1 frame-0 assets not found (set $MOREMOUSE_ASSETS)")
-    return root
+def real_root(assets_root):
+    return assets_root
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def tiny_ckpt(tmp_path_factory):
 
 
 # -- placement ---------------------------------------------------------------------------------------
-@pytest.mark.assets
+@needs_frame0
 @pytest.mark.parametrize("mode", [None, "heading", "body_axis"])
 def test_fit_mesh_through_scene_cameras_reproduces_the_projected_masks(frames, mode):
     fr = frames[mode]
@@ -78,7 +78,7 @@ def test_fit_mesh_through_scene_cameras_reproduces_the_projected_masks(frames, m
     assert float(fr.vertices.norm(dim=1).max()) < 0.87  # inside the NeRF sampling sphere
 
 
-@pytest.mark.assets
+@needs_frame0
 def test_canonical_frame_of_the_rearing_fit(frames):
     for mode in ("heading", "body_axis"):
         fr = frames[mode]
@@ -121,7 +121,7 @@ def test_canonical_rotation_recovers_heading_and_pitch(heading, pitch):
 
 
 # -- input -------------------------------------------------------------------------------------------
-@pytest.mark.assets
+@needs_frame0
 def test_model_input_is_the_masked_mouse_on_white(frames):
     fr = frames[None]
     for k in range(6):
@@ -177,7 +177,7 @@ class FitOracle(ReconstructionMethod):
         return {"rgb": 1 - 0.8 * mask.expand(-1, -1, -1, 3), "mask": mask}
 
 
-@pytest.mark.assets
+@needs_frame0
 def test_scores_of_an_oracle(frames):
     res = evaluate_real_frame(FitOracle(frames["body_axis"]), frames["body_axis"], SETTINGS,
                               RealFrameConfig(render_scale=SCALE))
@@ -191,7 +191,7 @@ def test_scores_of_an_oracle(frames):
     assert np.allclose(res["cross_view_iou"], 1.0) and res["summary"]["cross_view_iou_mean"] == pytest.approx(1.0)
 
 
-@pytest.mark.assets
+@needs_frame0
 @pytest.mark.parametrize("frame", ["world", "input_view"])
 def test_tiny_network_in_both_frames(real_root, tmp_path, frame):
     res = run_real_frame(None, tmp_path / "out", RealFrameConfig(render_scale=SCALE), str(real_root), net=tiny_net(frame))
@@ -230,7 +230,7 @@ def test_missing_assets_and_checkpoint_errors(tmp_path, monkeypatch):
     assert "\n" not in str(exc.value)
 
 
-@pytest.mark.assets
+@needs_frame0
 def test_refuses_to_write_into_the_assets(real_root):
     with pytest.raises(ValueError, match="inside the asset folder"):
         refuse_inside_assets(real_root / "real" / "eval_here", str(real_root))
@@ -244,7 +244,7 @@ def _cli(tmp_path, *args, env=None):
 
 
 @pytest.mark.slow
-@pytest.mark.assets
+@needs_frame0
 def test_cli_end_to_end(real_root, tiny_ckpt, tmp_path):
     r = _cli(tmp_path, f"ckpt_path={tiny_ckpt}", f"out={tmp_path / 'ev'}", f"real.render_scale={SCALE}")
     assert r.returncode == 0, r.stderr[-3000:]

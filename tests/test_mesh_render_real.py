@@ -26,16 +26,16 @@ def _dilate(m: torch.Tensor, rad: int) -> torch.Tensor:
     return F.max_pool2d(m[None, None].float(), 2 * rad + 1, 1, rad)[0, 0] > 0
 
 
-def test_mammal_fit_masks_land_on_the_mouse(tmp_path):
-    from conftest import require_asset
-
+@pytest.mark.assets(f"{BASE}/mammal_fits_world_mm/mouse_frame0.obj", "real/markerless_mouse_1/cameras.json",
+                    *(f"{BASE}/frame0_6views_640x569/view{k}_orig.png" for k in range(6)))
+def test_mammal_fit_masks_land_on_the_mouse(tmp_path, assets_root):
     trimesh = pytest.importorskip("trimesh")
     from PIL import Image
 
     from moremouse.cameras import read_dannce_json
 
-    obj = require_asset(f"{BASE}/mammal_fits_world_mm/mouse_frame0.obj")
-    cams = read_dannce_json(str(require_asset("real/markerless_mouse_1/cameras.json"))).resized(640, 569)
+    obj = assets_root / BASE / "mammal_fits_world_mm" / "mouse_frame0.obj"
+    cams = read_dannce_json(str(assets_root / "real/markerless_mouse_1/cameras.json")).resized(640, 569)
     mesh = trimesh.load(str(obj), process=False, force="mesh")
     mesh.merge_vertices(merge_tex=True, merge_norm=True)  # undo the OBJ's UV-seam vertex split
     assert mesh.faces.shape == (28800, 3)
@@ -43,7 +43,7 @@ def test_mammal_fit_masks_land_on_the_mouse(tmp_path):
                                                        torch.tensor(mesh.faces), cams)
     tiles = []
     for k in range(6):
-        rgb = np.asarray(Image.open(require_asset(f"{BASE}/frame0_6views_640x569/view{k}_orig.png")).convert("RGB"))
+        rgb = np.asarray(Image.open(assets_root / BASE / f"frame0_6views_640x569/view{k}_orig.png").convert("RGB"))
         img = torch.from_numpy(rgb.astype(np.float32) / 255).mean(-1)
         mask = out["mask"][k, ..., 0] > 0
         assert 3000 < int(mask.sum()) < 0.2 * mask.numel(), int(mask.sum())

@@ -5,7 +5,6 @@ import torch
 from moremouse.body import time_split
 from moremouse.body.pose_behaviours import BEHAVIOURS
 from moremouse.registry import build
-from moremouse.utils.paths import assets_dir
 
 T = 400  # 4 s at 100 fps
 
@@ -57,10 +56,8 @@ def test_behaviours_all_occur_over_a_long_sequence(procedural):
     assert (W.max(0) > 0.99).all(), dict(zip(BEHAVIOURS, W.max(0)))
 
 
+@pytest.mark.assets("mammal_mouse", "other/google_mouse_pose_analysis")
 def test_other_models():
-    root = assets_dir()
-    if root is None or not (root / "mammal_mouse").is_dir():
-        pytest.skip("shared assets not present")
     for name, kw in (("mammal", {"drop_mouth_interior": True}), ("google", {})):
         body = build("body", name, **kw)
         prior, p = _check_sequence(body, seed=2)

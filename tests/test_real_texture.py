@@ -18,6 +18,8 @@ from moremouse.utils.config_checks import check_body_texture
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 REAL_REL = MAMMAL_UV_TEXTURES["real"][0]
+#: the real UV texture and the MAMMAL model it is laid out for
+needs_real_texture = pytest.mark.assets(REAL_REL, "mammal_mouse/mouse_txt")
 
 
 def test_rows_and_missing_file(tmp_path):
@@ -64,12 +66,10 @@ def test_render_cli_refuses_procedural_with_texture(tmp_path):
 def real_body(assets_root):
     from moremouse.registry import build
 
-    if not (assets_root / REAL_REL).is_file() or not (assets_root / "mammal_mouse" / "mouse_txt").is_dir():
-        pytest.skip(f"{REAL_REL} or the MAMMAL model not in the assets")
     return build("body", "mammal", drop_mouth_interior=False, texture_path="real")
 
 
-@pytest.mark.assets
+@needs_real_texture
 def test_real_texture_is_the_asset_image_flipped(real_body, assets_root):
     img = np.asarray(Image.open(assets_root / REAL_REL).convert("RGB"), np.float32) / 255.0
     np.testing.assert_allclose(real_body.texture.numpy(), img[::-1], atol=1e-6)
@@ -83,7 +83,7 @@ def _lum_corr(rgb, alpha, tiles):
     return float(np.mean(out))
 
 
-@pytest.mark.assets
+@needs_real_texture
 def test_real_texture_matches_the_real_frames(real_body, assets_root):
     """The frame-0 fit rendered with the real texture looks like the real tiles inside its mask, and
     much more so than with the rows read the other way (the check that fixed v_down)."""
@@ -105,7 +105,7 @@ def test_real_texture_matches_the_real_frames(real_body, assets_root):
     assert c_good > 0.6 and c_good > c_flip + 0.2
 
 
-@pytest.mark.assets
+@needs_real_texture
 def test_mesh_source_renders_with_the_real_texture(real_body):
     """The dense-view mesh source draws its pixels from the real texture (not the procedural fur)."""
     from scipy.spatial import cKDTree

@@ -385,14 +385,12 @@ def test_console_script_is_declared():
 
 
 # -- the real frame-0 views ------------------------------------------------------------------------------
-@pytest.mark.assets
-def test_real_frame0_views_with_the_builtin_segmenter(ckpt, tmp_path):
-    from moremouse.utils.paths import assets_dir
+REAL_TILES = "real/markerless_mouse_1/frame0_mammal/frame0_6views_640x569"
 
-    root = assets_dir()
-    tiles = None if root is None else root / "real/markerless_mouse_1/frame0_mammal/frame0_6views_640x569"
-    if tiles is None or not (tiles / "view0_orig.png").is_file():
-        pytest.skip("real markerless_mouse_1 frame-0 views not found (set $MOREMOUSE_ASSETS)")
+
+@pytest.mark.assets(*(f"{REAL_TILES}/view{k}_orig.png" for k in range(6)))
+def test_real_frame0_views_with_the_builtin_segmenter(ckpt, tmp_path, assets_root):
+    tiles = assets_root / REAL_TILES
     s = run_reconstruction(config(ckpt, tiles, tmp_path / "out", pattern="*_orig.png"))
     assert s["ok"] == 6 and s["failed"] == 0, s["failed_frames"]
     for k in range(6):

@@ -90,14 +90,12 @@ def test_damaged_pickle_is_one_line(tmp_path, content):
     assert str(p) in str(ei.value) and "\n" not in str(ei.value)
 
 
-@pytest.mark.assets
+@pytest.mark.assets("mammal_mouse/mouse.pkl")
 def test_real_mammal_pickles_load_restricted(assets_root):
     """Every pickle of the real MAMMAL folder loads with the restricted unpickler, equal to pickle.load."""
     import scipy.sparse as sp
 
     files = sorted((assets_root / "mammal_mouse").rglob("*.pkl"))
-    if not files:
-        pytest.skip("no MAMMAL pickles in the assets")
 
     def same(a, b):
         if sp.issparse(a):
@@ -116,7 +114,7 @@ def test_real_mammal_pickles_load_restricted(assets_root):
         assert same(load_pickle(f), ref), f
 
 
-@pytest.mark.assets
+@pytest.mark.assets("mammal_mouse/mouse.pkl")
 def test_real_mammal_model_loads(assets_root):
     from moremouse.body.mammal_io import load_mammal_dir
 
