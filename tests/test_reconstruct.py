@@ -132,16 +132,19 @@ def test_single_image_outputs_and_frames_json(single):
     folder = out / "mouse"
     rec = json.loads((folder / "frame.json").read_text())
     expected = {"mesh.obj", "mesh.ply", "mesh.glb", "views.png", "input.png", "input_mask.png", "mask.png",
-                "turntable.gif", "turntable.mp4"}
+                "turntable.gif", "turntable.mp4", "keypoints.csv", "keypoints.png"}
     assert set(rec["outputs"]) == expected and all((folder / f).is_file() for f in expected)
     assert rec["mask_source"] == "segmenter grabcut" and rec["mesh"]["method"] == "marching_cubes"
+    # the input camera's orientation comes from the pose estimator (camera.viewpoint: estimate)
+    assert rec["camera"]["viewpoint"] == "estimate" and 0 <= rec["camera"]["pose_confidence"] <= 1
+    assert len(rec["keypoints"]["names"]) == 22 and rec["keypoints"]["units"].startswith("scene units")
     lo, hi = np.array(rec["mesh"]["bounds"])
     assert np.allclose(hi, SEMI, atol=0.03) and np.allclose(lo, -np.array(SEMI), atol=0.03)
     frames = json.loads((out / "frames.json").read_text())
     (fr,) = frames["frames"]
     assert fr["status"] == "ok" and fr["reason"] is None and set(fr["timings"]) == set(TIMING_KEYS)
     t = fr["timings"]
-    stages = ("preprocess", "encode", "mesh", "renders", "export")
+    stages = ("preprocess", "pose", "encode", "mesh", "renders", "export")
     assert t["total"] == pytest.approx(sum(t[k] for k in stages), abs=1e-3)
     assert frames["summary"]["ok"] == 1 and not list(out.glob(".*partial*"))
     run = json.loads((out / "run.json").read_text())
@@ -212,8 +215,9 @@ def test_folder_with_bad_frames_resume_and_refusal(ckpt, tmp_path):
     reasons = {f["name"]: f["reason"] for f in s1["failed_frames"]}
     assert s1["ok"] == 1 and set(reasons) == {"b", "c", "d"} and s1["exit_code"] == 0
     assert "cannot read image" in reasons["b"] and "empty mask" in reasons["c"] and "size mismatch" in reasons["d"]
-    # nothing of the failed frames (.lock: the run's hold on the folder)
-    assert sorted(p.name for p in out.iterdir()) == [".lock", "a", "frames.json", "run.json"]
+    # nothing of the failed frames (.lock: the run's hold on the folder; keypoints*: the run's keypoint files)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith("keypoints")) == [
+        ".lock", "a", "frames.json", "run.json"]
     frames = json.loads((out / "frames.json").read_text())["frames"]
     assert [f["status"] for f in frames] == ["ok", "failed", "failed", "failed"]
     # resume: a is skipped, the failed frames are tried again
@@ -279,7 +283,7 @@ def test_rgba_alpha_is_the_mask(ckpt, tmp_path):
 def test_default_camera_on_the_dense_view_sphere():
     from moremouse.data.preprocess import preprocess_input
 
-    cfg = CameraConfig()
+    cfg = CameraConfig(viewpoint="given")  # the configured sphere camera (the estimate: tests/test_pose.py)
     img, blob = blob_image()
     m = torch.from_numpy(blob.astype(np.float32))[..., None]
     _, _, A = preprocess_input(torch.from_numpy(img).float() / 255, m, fraction=0.75, out_size=(64, 64))
@@ -316,14 +320,15 @@ def test_calibrated_camera_places_the_animal_on_the_floor_plane(tmp_path):
     K = torch.tensor([[[900.0, 0, 320], [0, 900.0, 240], [0, 0, 1]]])
     Cameras(K, R, t, 640, 480, None, ["cam0"]).save(str(tmp_path / "cameras.json"))
     uv, _ = Cameras(K, R, t, 640, 480, None, ["cam0"]).project(subject[None, None])
-    cfg = CameraConfig(calibration=str(tmp_path / "cameras.json"), view="cam0", subject_height_mm=30.0)
+    cfg = CameraConfig(calibration=str(tmp_path / "cameras.json"), view="cam0", subject_height_mm=30.0,
+                       viewpoint="given")  # the rig's axes at a fixed height (the estimate: tests/test_pose.py)
     cam, info = input_camera(cfg, (240, 320), uv[0, 0] / 2, 50.0, torch.eye(3), (240, 320))  # a half-size photo
     assert info["subject_mm"] == pytest.approx(subject.tolist(), abs=1e-2)
     assert cam.K[0, 0, 0].item() == pytest.approx(450.0)  # K scaled to the photo
     uv2, _ = cam.project(torch.zeros(1, 1, 3))  # the subject is the scene origin
     assert uv2[0, 0].tolist() == pytest.approx((uv[0, 0] / 2).tolist(), abs=1e-2)
     with pytest.raises(ConfigError, match="camera.view"):
-        input_camera(CameraConfig(calibration=str(tmp_path / "cameras.json"), view="nope"), (240, 320),
+        input_camera(CameraConfig(calibration=str(tmp_path / "cameras.json"), view="nope", viewpoint="given"), (240, 320),
                      uv[0, 0], 50.0, torch.eye(3), (240, 320))
 
 

@@ -61,6 +61,9 @@ CONTRACTS = {
     "baseline": Contract("ReconstructionMethod subclass", base="moremouse.baselines.base:ReconstructionMethod",
                          is_class=True),
     "segmenter": Contract("Segmenter subclass", base="moremouse.reconstruct.segmenters:Segmenter", is_class=True),
+    "pose_estimator": Contract("nn.Module class: estimator(images) -> dict, with estimate(rgb, mask)",
+                               base="torch.nn:Module", is_class=True, methods=("estimate", "decode"),
+                               call=("images",)),
     "system": Contract("LightningModule class", base="lightning.pytorch:LightningModule", is_class=True,
                        methods=("training_step",)),
 }

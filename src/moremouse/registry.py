@@ -46,6 +46,7 @@ KINDS = (
     "baseline",  # reconstruction methods compared in evaluation
     "segmenter",  # foreground masks of input photos / videos (moremouse-reconstruct)
     "system",  # LightningModules
+    "pose_estimator",  # one image -> viewpoint, Ψ_l, keypoints (moremouse.pose)
 )
 
 #: Sub-packages whose import registers the built-in components.
@@ -61,6 +62,7 @@ BUILTIN_PACKAGES = (
     "moremouse.metrics",
     "moremouse.baselines",
     "moremouse.reconstruct",
+    "moremouse.pose",
 )
 
 #: (kind, key) -> module that registers it; imported on first lookup instead of by ``load`` because

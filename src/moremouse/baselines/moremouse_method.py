@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from ..cameras import Cameras
-from ..errors import MoReMouseError
+from ..errors import ConfigError, InputError, MoReMouseError
 from ..registry import register
 from ..utils.checkpoint import CheckpointError, load_state_dict_checked, load_training_checkpoint
 from ..utils.config import plain_dict
@@ -119,24 +119,56 @@ def _net_device(net: nn.Module) -> torch.device:
     return p.device if p is not None else torch.device("cpu")
 
 
+def estimated_input_camera(estimator: Any, input_rgb: Tensor, input_mask: Tensor, input_camera: Cameras,
+                           background: Any = 1.0) -> Cameras:
+    """``input_camera`` with its orientation replaced by the pose estimator's viewpoint (the camera
+    stays on its sphere: t = (0, 0, |t|), intrinsics kept), so nothing of the true pose is used."""
+    from ..pose.infer import estimate_pose
+
+    pose = estimate_pose(estimator, input_rgb.float().cpu(), input_mask.float().cpu(), background)
+    r = float(input_camera.t[0].norm())
+    t = torch.tensor([[0.0, 0.0, r]], dtype=input_camera.t.dtype)
+    return Cameras(input_camera.K[:1].cpu(), pose.R[None].to(input_camera.R.dtype), t, input_camera.width,
+                   input_camera.height, None if input_camera.dist is None else input_camera.dist[:1].cpu(),
+                   list(input_camera.names[:1]), input_camera.near, input_camera.far)
+
+
+def load_estimator(path: Optional[str]) -> Any:
+    """The pose estimator at ``path`` (None = the released one)."""
+    from ..pose.checkpoint import default_pose_checkpoint, load_pose_estimator
+
+    return load_pose_estimator(path or default_pose_checkpoint())
+
+
+VIEWPOINTS = ("given", "estimate")
+
+
 @register("baseline", "moremouse")
 class MoReMouseMethod(ReconstructionMethod):
     """MoReMouse (triplane LRM + NeRF) from a checkpoint (``ckpt_path``) or an in-memory network.
-
     ``device=None`` (default) keeps the network where it is (a network handed in after GPU
     training stays on the GPU; a checkpoint loads on the CPU); a device moves it there.
+
+    ``viewpoint``: ``given`` (the protocol's input camera, whose orientation in the animal's frame is
+    the truth: an ORACLE for a world-frame network) or ``estimate`` (that orientation from the pose
+    estimator ``pose_estimator``, a ``moremouse-train-pose`` checkpoint, None = the released one).
     """
 
     label = "MoReMouse"
     uses_image = True
 
     def __init__(self, ckpt_path: Optional[str] = None, net: Optional[nn.Module] = None,
-                 device: Optional[str] = None, label: Optional[str] = None) -> None:
+                 device: Optional[str] = None, label: Optional[str] = None, viewpoint: str = "given",
+                 pose_estimator: Optional[str] = None, background: Any = 1.0) -> None:
         if (ckpt_path is None) == (net is None):
             raise ValueError("MoReMouseMethod needs exactly one of ckpt_path or net")
+        if viewpoint not in VIEWPOINTS:
+            raise ConfigError(f"moremouse: viewpoint must be one of {VIEWPOINTS}, got {viewpoint!r}")
         net = net if net is not None else load_network(ckpt_path)
         self.device = _net_device(net) if device is None else torch.device(device)
         self.net = net.to(self.device).eval()
+        self.viewpoint, self.background = viewpoint, background
+        self.estimator = load_estimator(pose_estimator) if viewpoint == "estimate" else None
         if label:
             self.label = label
 
@@ -145,6 +177,10 @@ class MoReMouseMethod(ReconstructionMethod):
                 input_camera: Optional[Cameras] = None) -> Dict[str, Tensor]:
         was_training = self.net.training
         self.net.eval()
+        if self.estimator is not None:
+            if input_camera is None:
+                raise InputError("moremouse (viewpoint estimate) needs input_camera for its intrinsics and distance")
+            input_camera = estimated_input_camera(self.estimator, input_rgb, input_mask, input_camera, self.background)
         input_R = None if input_camera is None else input_camera.R[:1].to(self.device)
         input_K = None if input_camera is None else input_camera.K[:1].to(self.device)
         input_t = None if input_camera is None else input_camera.t[:1].to(self.device)

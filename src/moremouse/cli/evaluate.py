@@ -39,8 +39,14 @@ def build_methods(cfg: DictConfig, specs: Optional[Dict[str, Any]] = None,
     if specs is None:
         specs = plain_dict(cfg.get("methods"))
         ckpt = resolve_ckpt(cfg, required=False)
-        if ckpt:
-            specs = {"moremouse": {"name": "moremouse", "ckpt_path": ckpt}, **specs}
+        if ckpt:  # main row: the estimated viewpoint; the true input camera is the ORACLE row
+            view = str(cfg.get("viewpoint") or "estimate")
+            main = {"name": "moremouse", "ckpt_path": ckpt, "viewpoint": view}
+            if view == "estimate":
+                main["pose_estimator"] = cfg.get("pose_estimator")
+            given = {"moremouse_given_camera": {"name": "moremouse", "ckpt_path": ckpt, "viewpoint": "given",
+                                                "label": "MoReMouse (ORACLE: true input camera)"}}
+            specs = {"moremouse": main, **(given if view == "estimate" else {}), **specs}
         if not specs:
             raise ConfigError("nothing to evaluate: give ckpt_path=PATH and/or methods.<label>={name: <baseline key>, ...}")
     if context is None:

@@ -145,9 +145,17 @@ def _final_eval(cfg: DictConfig, dm, run_dir, systems: dict, global_step: int) -
     ecfg = EvalConfig.from_any(cfg.get("eval"))
     name = cfg.get("experiment_name", "run")
     final = systems.get("dmtet", systems["nerf"])
-    methods = {"moremouse": MoReMouseMethod(net=final.net, label=f"MoReMouse ({name}{', DMTet' if 'dmtet' in systems else ''})")}
+    stage = ", DMTet" if "dmtet" in systems else ""
+    view = str(cfg.get("eval_viewpoint") or "estimate")
+    pose = {"viewpoint": view, "pose_estimator": cfg.get("pose_estimator")} if view == "estimate" else {}
+    methods = {"moremouse": MoReMouseMethod(net=final.net, label=f"MoReMouse ({name}{stage}"
+                                            f"{', estimated viewpoint' if pose else ''})", **pose)}
+    if pose:
+        methods["moremouse_given_camera"] = MoReMouseMethod(
+            net=final.net, label=f"MoReMouse ({name}{stage}, ORACLE: true input camera)")
     if "dmtet" in systems:
-        methods["moremouse_nerf"] = MoReMouseMethod(net=systems["nerf"].net, label=f"MoReMouse ({name}, stage-1 NeRF)")
+        methods["moremouse_nerf"] = MoReMouseMethod(net=systems["nerf"].net, label=f"MoReMouse ({name}, stage-1 NeRF)",
+                                                    **pose)
     methods.update(build_methods({b: {"name": b} for b in cfg.get("eval_baselines") or []},
                                  scene_context(cfg.body, cfg.pose_prior, cfg.data.generation, dm.root)))
     with torch.no_grad():

@@ -11,6 +11,9 @@ defaults:
 task_name: eval
 ckpt_path: null     # shorthand for methods.moremouse={name: moremouse, ckpt_path: ...}
 ckpt: null          # deprecated alias of ckpt_path
+viewpoint: estimate # ckpt_path's row: estimate = input-camera orientation from the pose estimator (+ an ORACLE row
+                    # moremouse_given_camera with the true camera) | given = the true camera only
+pose_estimator: null # a moremouse-train-pose checkpoint; null = the released one (moremouse.weights)
 methods:            # label -> {name: <baseline registry key>, ...constructor args}
   template:         # rest-pose body model: ignores the image
     name: template

@@ -16,3 +16,5 @@ real:
   render_scale: 0.25        # renders and scored masks at this fraction of the 640x569 tiles (160x142)
   canonical: body_axis      # world-frame models: body_axis (heading + pitch: un-rears the mouse, as the data drop the global pose) | heading (yaw only)
   device: cpu
+  viewpoint: estimate       # estimate: also place the animal by the pose estimate (per-view viewpoint, keypoint and reprojection errors, IoU next to the fit-placement oracle) | given: the fit placement only
+  pose_estimator: null      # a moremouse-train-pose checkpoint; null = the released one (moremouse.weights)

@@ -34,7 +34,12 @@ camera:                     # the input camera (scene frame: z up, animal at the
   object_extent: 0.8        # median bounding extent of the training inputs, scene units (tail included)
   calibration: null         # a cameras.json (capture layout or DANNCE) for a calibrated rig ...
   view: null                # ... and the camera's name in it
-  subject_height_mm: 30.0   # calibrated: the animal's centre is on the mask-centroid ray at this height above z = 0
+  subject_height_mm: 30.0   # calibrated, placement height: the animal's centre is on the mask-centroid ray at this height above z = 0
+  viewpoint: estimate       # estimate: the camera's direction in the animal's frame comes from the pose estimator (pose.estimator) | given: as configured above (sphere elevation/azimuth, or the rig's axes)
+  placement: floor          # calibrated + estimate: floor = the estimated body's lowest point on z = 0 | height = subject_height_mm
+pose:
+  estimator: null           # a moremouse-train-pose checkpoint (RUN/pose_estimator.pt); null = the released one (moremouse.weights)
+  keypoints: true           # write the 22 keypoints (keypoints.csv / .png per frame; keypoints.csv, _dannce.mat, .slp per run)
 mesh:
   resolution: 128           # marching-cubes lattice per axis (ours; the paper's DMTet isosurface is 256³)
   coarse: 48                # coarse-to-fine pre-pass lattice (null = query every fine sample)

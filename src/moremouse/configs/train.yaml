@@ -26,6 +26,10 @@ checkpoint:
   every_n_steps: 250
   keep: -1                 # keep every periodic checkpoint (+ last.ckpt)
 final_eval: true           # evaluate on the held-out frames after training
+eval_viewpoint: estimate   # final evaluation's main row: estimate = the input camera's orientation in the animal's
+                           # frame comes from the pose estimator (moremouse.pose), the protocol's true camera is
+                           # an extra ORACLE row (moremouse_given_camera) | given = the true camera only
+pose_estimator: null       # a moremouse-train-pose checkpoint; null = the released one (moremouse.weights)
 eval_baselines: [template, mean_target, retrieval, retrieval_oracle] # references evaluated beside the model:
                            # the rest-pose template and the per-camera mean ground truth of training frames
                            # (input-blind), the nearest training pose to the input mask (with its input controls,

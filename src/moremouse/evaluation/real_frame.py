@@ -49,10 +49,14 @@ class RealFrameConfig:
     render_scale: float = 0.25  # renders and scored masks at this fraction of the 640x569 tiles
     canonical: str = "body_axis"  # world-frame models: heading (yaw only) or body_axis (yaw + pitch)
     device: str = "cpu"
+    viewpoint: str = "estimate"  # estimate: also place the animal by the pose estimate (the main protocol) | given
+    pose_estimator: Optional[str] = None  # a moremouse-train-pose checkpoint; None = the released one
 
     def __post_init__(self) -> None:
         if self.canonical not in CANONICAL:
             raise ConfigError(f"real.canonical must be one of {CANONICAL}, got {self.canonical!r}")
+        if self.viewpoint not in ("estimate", "given"):
+            raise ConfigError(f"real.viewpoint must be estimate or given, got {self.viewpoint!r}")
         if not 0 < float(self.render_scale) <= 2:
             raise ConfigError(f"real.render_scale must be in (0, 2], got {self.render_scale}")
 
@@ -223,6 +227,13 @@ def run_real_frame(ckpt_path: str, out: Path, cfg: RealFrameConfig, assets_root:
     method = MoReMouseMethod(net=net, device=cfg.device)
     with torch.no_grad():
         res = evaluate_real_frame(method, frame, settings, cfg)
+        if cfg.viewpoint == "estimate" and frame_kind == "world":
+            from ..baselines.moremouse_method import load_estimator
+            from .real_frame_pose import evaluate_estimated_placement, fit_keypoints_mm
+
+            res["estimated_placement"] = evaluate_estimated_placement(
+                method, load_estimator(cfg.pose_estimator), frame, settings, cfg.render_scale, cfg.mask_input,
+                fit_keypoints_mm(assets_root), oracle=res)
     res = {"checkpoint": str(ckpt_path) if ckpt_path else None, "model_frame": frame_kind,
            "input_camera": getattr(net, "input_camera", "none"), "preprocess": {**settings, "mask_input": cfg.mask_input},
            "placement": frame.placement, **res}

@@ -102,6 +102,11 @@ def markdown(res: Mapping[str, Any]) -> str:
     lines += ["", f"Fit mask area per camera (fraction of the image): {', '.join(_f(a) for a in res['fit_mask_area'])}",
               "Blank: an all-background image with the real input's mask and camera; a model whose scores do not "
               "drop with it is not reading the image."]
+    if res.get("estimated_placement"):
+        from .real_frame_pose import markdown as pose_markdown
+
+        lines += ["", "## Placed by the pose estimate (no fit used), each view the input in turn", "",
+                  pose_markdown(res["estimated_placement"])]
     return "\n".join(lines) + "\n"
 
 

@@ -22,6 +22,17 @@ class PreprocessConfig:
 
 
 @dataclass
+class PoseConfig:
+    """``pose`` node: the pose estimator (:mod:`moremouse.pose`) that gives the viewpoint
+    (``camera.viewpoint: estimate``) and the 22 keypoints. ``estimator``: a ``moremouse-train-pose``
+    checkpoint, null = the released one (:data:`moremouse.weights.POSE_DEFAULT`); ``keypoints``:
+    write the keypoint files (``keypoints.csv``, ``keypoints.png`` and the run's files)."""
+
+    estimator: Optional[str] = None
+    keypoints: bool = True
+
+
+@dataclass
 class SegmenterConfig:
     """``segmenter`` node: the default key for frames without a mask, and the keyword arguments
     of whichever segmenter runs (``mask=KEY`` or the default)."""
@@ -61,11 +72,12 @@ class ReconstructConfig:
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    pose: PoseConfig = field(default_factory=PoseConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
     views: ViewsConfig = field(default_factory=ViewsConfig)
 
     NODES = {"preprocess": PreprocessConfig, "segmenter": SegmenterConfig, "camera": CameraConfig,
-             "mesh": MeshConfig, "views": ViewsConfig}
+             "pose": PoseConfig, "mesh": MeshConfig, "views": ViewsConfig}
     #: top-level keys of configs/reconstruct.yaml that are not settings of the run
     HYDRA_KEYS = ("paths", "task_name", "ckpt", "hydra")
 
@@ -103,4 +115,4 @@ class ReconstructConfig:
         return d
 
 
-__all__ = ["ReconstructConfig", "PreprocessConfig", "SegmenterConfig"]
+__all__ = ["ReconstructConfig", "PreprocessConfig", "PoseConfig", "SegmenterConfig"]

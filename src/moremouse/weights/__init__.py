@@ -20,6 +20,8 @@ from ..utils.checkpoint import CheckpointError
 RELEASE_DIR = Path(__file__).resolve().parent / "released"
 #: the release ``moremouse-reconstruct`` uses by default
 DEFAULT = "moremouse_tiny"
+#: the pose estimator (viewpoint, Ψ_l, keypoints: :mod:`moremouse.pose`) used when none is given
+POSE_DEFAULT = "moremouse_pose_tiny"
 
 
 def sha256(path: Path) -> str:
@@ -54,4 +56,4 @@ def released_checkpoint(name: str = DEFAULT, verify: bool = True) -> Path:
     return path
 
 
-__all__ = ["RELEASE_DIR", "DEFAULT", "card", "released_checkpoint", "sha256"]
+__all__ = ["RELEASE_DIR", "DEFAULT", "POSE_DEFAULT", "card", "released_checkpoint", "sha256"]

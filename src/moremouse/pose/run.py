@@ -1,0 +1,85 @@
+"""``moremouse-train-pose``'s training run: render the banks, train the estimator, write the
+checkpoint (:mod:`.checkpoint`) and ``history.json`` (logged loss terms and validation figures).
+Held-out scoring against the references is :mod:`moremouse.evaluation.pose_eval`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from ..utils.config import plain_dict
+from ..utils.paths import atomic_path
+from .bank import BankSpec, load_or_build_bank
+from .checkpoint import save_pose_checkpoint
+from .train import PoseTrainConfig, train_estimator
+
+log = logging.getLogger(__name__)
+
+
+def dataclass_from(cls, d: Any, where: str):
+    d = plain_dict(d) or {}
+    known = {f.name for f in fields(cls)}
+    if set(d) - known:
+        raise ConfigError(f"{where}: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
+    try:
+        return cls(**d)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def write_json(path: Path, obj: Any) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1, default=float))
+
+
+def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg: Dict[str, Any],
+                      prior_cfg: Dict[str, Any], out: Path, progress: bool = True, val_frames: int = 48,
+                      source: Any = None) -> Dict[str, Any]:
+    """Train the estimator described by ``cfg`` (keys ``estimator``, ``bank``, ``train``) on the
+    dense-view scene source of ``generation`` / ``body_cfg`` / ``prior_cfg``; validation figures in
+    the history come from ``val_frames`` held-out frames at the 4 evaluation views. Returns
+    ``{out, seconds, net, body, source, bank, spec, center, mm_to_unit}``."""
+    from ..data.generate import build_source
+    from ..registry import build_from_cfg
+
+    cfg = plain_dict(cfg)
+    spec = dataclass_from(BankSpec, cfg.get("bank"), "bank")
+    tcfg = dataclass_from(PoseTrainConfig, cfg.get("train"), "train")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    source = source if source is not None else build_source(generation, body_cfg, prior_cfg, "cpu")
+    center = str((generation.get("source") or {}).get("center", "origin"))
+    mm_to_unit = float(source.mm_to_unit)
+    body = source.body
+    est_cfg = {**plain_dict(cfg["estimator"]), "num_joints": body.num_joints, "num_bone_params": body.num_bone_params,
+               "input_size": spec.input_size}
+    net = build_from_cfg("pose_estimator", est_cfg)
+    bank = load_or_build_bank(generation, body_cfg, prior_cfg, spec, source, progress)
+    val = load_or_build_bank(generation, body_cfg, prior_cfg,
+                             BankSpec(split="eval", max_frames=val_frames, views=["front", "back", "left", "right"],
+                                      render_size=spec.render_size, input_size=spec.input_size,
+                                      input_fraction=spec.input_fraction, seed=1), source, progress, cameras=True)
+    t0 = time.time()
+    history = train_estimator(net, body, bank, tcfg, center, mm_to_unit, val=val, progress=progress)
+    seconds = time.time() - t0
+    hp = {"estimator": est_cfg, "body": body_cfg, "data": {"generation": generation, "pose_prior": prior_cfg},
+          "center": center, "mm_to_unit": mm_to_unit,
+          "input_size": spec.input_size, "input_fraction": spec.input_fraction,
+          "training": {"bank": asdict(spec), "train": asdict(tcfg), "seconds": round(seconds, 1),
+                       "bank_views": int(len(bank["rgb"])), "bank_frames": int(len(bank["frames"]))}}
+    save_pose_checkpoint(out / "pose_estimator.pt", net, hp)
+    write_json(out / "history.json", history)
+    return {"out": str(out), "seconds": round(seconds, 1), "net": net, "body": body, "source": source, "bank": bank,
+            "spec": spec, "center": center, "mm_to_unit": mm_to_unit}
+
+
+__all__ = ["run_pose_training", "write_json", "dataclass_from"]
