@@ -114,3 +114,40 @@ def test_released_embedding_is_not_flat(default_data_root):
         flat = ((emb * mask).sum((0, 1, 2)) / mask.sum()).expand_as(emb)
         gains.append(float((masked_psnr(pred["embedding"], emb, mask) - masked_psnr(flat, emb, mask)).mean()))
     assert min(gains) > 1.0, gains
+
+
+# -- the released pose estimator (moremouse.pose) ---------------------------------------------------------
+def test_pose_release_card_hash_and_check_figures():
+    """The shipped estimator loads weights-only into float32, matches its card's sha256, and its check
+    figures (4 evaluation views of the first 12 held-out frames) reproduce; the viewpoint target of
+    issue #20 (median error <= 15 deg) holds on them."""
+    from moremouse.evaluation.release import pose_check_figures
+    from moremouse.pose.checkpoint import load_pose_estimator
+    from moremouse.weights import POSE_DEFAULT
+
+    info = card(POSE_DEFAULT)
+    path = released_checkpoint(POSE_DEFAULT)
+    assert path.stat().st_size <= 10 * 1024 * 1024 and sha256(path) == info["sha256"]
+    for key in ("command", "commit", "config", "check", "heldout"):
+        assert info[key], key
+    est = load_pose_estimator(path)
+    assert all(p.dtype.is_floating_point and p.dtype == __import__("torch").float32 for p in est.net.parameters())
+    got = pose_check_figures(str(path))
+    assert got["median_angle_deg"] == pytest.approx(info["check"]["median_angle_deg"], abs=0.2)
+    assert got["mpjpe_raw_mm"] == pytest.approx(info["check"]["mpjpe_raw_mm"], abs=0.1)
+    assert got["mpjpe_pa_mm"] == pytest.approx(info["check"]["mpjpe_pa_mm"], abs=0.1)
+    assert got["median_angle_deg"] <= 15.0
+
+
+def test_a_damaged_pose_release_is_refused(tmp_path, monkeypatch):
+    import moremouse.weights as weights
+    from moremouse.weights import POSE_DEFAULT
+
+    for suffix in (".pt", ".json"):
+        shutil.copy(RELEASE_DIR / f"{POSE_DEFAULT}{suffix}", tmp_path / f"{POSE_DEFAULT}{suffix}")
+    blob = bytearray((tmp_path / f"{POSE_DEFAULT}.pt").read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    (tmp_path / f"{POSE_DEFAULT}.pt").write_bytes(bytes(blob))
+    monkeypatch.setattr(weights, "RELEASE_DIR", tmp_path)
+    with pytest.raises(CheckpointError, match="sha256"):
+        weights.released_checkpoint(POSE_DEFAULT)
