@@ -188,6 +188,15 @@ def test_preview_of_a_corrupt_image_is_one_error_line(tmp_path, base):
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"garbage" * 20)
     p = A.preview_mask(A.build_config(base, input=bad))
     assert p.mask is None and p.error.startswith("InputError: cannot read image") and "\n" not in p.error
+    frames = tmp_path / "frames"  # a folder: the first readable frame is shown, the unreadable one named
+    frames.mkdir()
+    bad.rename(frames / "a.png")
+    save(frames / "b.png", blob(alpha=True)[0])
+    p = A.preview_mask(A.build_config(base, input=frames))
+    assert p.error is None and p.frame == "b" and p.unreadable[0].startswith("a: InputError: cannot read image")
+    cb = AppCallbacks(tmp_path / "work", base)
+    state, img, status = cb.upload([str(frames / "a.png"), str(frames / "b.png")], {}, *_ui_args())
+    assert img is not None and "mask of b" in status and "1 unreadable frame before it will fail: a:" in status
 
 
 # -- the run -------------------------------------------------------------------------------------------

@@ -304,32 +304,51 @@ class Preview:
     source: str
     frame: str
     error: Optional[str] = None
+    unreadable: List[str] = field(default_factory=list)  # "name: reason" of frames before it that failed
+
+
+#: the preview reads at most this many frames looking for a readable one
+PREVIEW_TRIES = 50
+
+
+class _Unreadable(InputError):
+    """No frame of the input could be read (its message: the first frame's ``name: reason``)."""
 
 
 def preview_mask(cfg, with_mask: bool = True) -> Preview:
     """The first frame of ``cfg.input`` and the mask the run will use for it (the same
     :class:`MaskSource`, so a background model is fitted over the whole input first; none with
-    ``with_mask`` False). Errors come back in ``error`` as one line; the image alone comes back when
-    only the mask failed."""
+    ``with_mask`` False). Unreadable frames are passed over (listed in ``unreadable``, as the run
+    will record them as failed). Errors come back in ``error`` as one line; the image alone comes back
+    when only the mask failed."""
     from ..reconstruct.inputs import InputSet
     from ..reconstruct.masks import MaskSource
 
-    rgb, name = None, ""
+    rgb, name, unreadable = None, "", []
     try:
         inputs = InputSet(cfg.input, cfg.pattern, cfg.stride, cfg.max_frames)
-        fr = next(iter(inputs), None)
-        if fr is None:
-            raise InputError(f"{cfg.input} gave no frames")
+        fr = alpha = None
+        for fr in inputs:  # the first readable frame (the run records the others as failed)
+            try:
+                rgb, alpha = fr.load()
+                break
+            except InputError as exc:
+                unreadable.append(f"{fr.name}: {type(exc).__name__}: {one_line(exc)}")
+                if len(unreadable) >= PREVIEW_TRIES:
+                    break
+        if rgb is None:
+            raise InputError(f"{cfg.input} gave no frames") if not unreadable else _Unreadable(unreadable[0])
         name = fr.name
-        rgb, alpha = fr.load()
         if not with_mask:
-            return Preview(rgb, None, "", name)
+            return Preview(rgb, None, "", name, unreadable=unreadable)
         masks = MaskSource(cfg.mask, inputs, cfg.segmenter)
         masks.prepare()
         mask, src = masks.mask_for(fr, rgb, alpha)
-        return Preview(rgb, mask, src, name)
+        return Preview(rgb, mask, src, name, unreadable=unreadable)
+    except _Unreadable as exc:
+        return Preview(None, None, "", "", str(exc).split(": ", 1)[1], unreadable)
     except MoReMouseError as exc:
-        return Preview(rgb, None, "", name, f"{type(exc).__name__}: {one_line(exc)}")
+        return Preview(rgb, None, "", name, f"{type(exc).__name__}: {one_line(exc)}", unreadable)
 
 
 def overlay(rgb: np.ndarray, mask: Optional[np.ndarray] = None, box: Optional[Sequence[int]] = None,

@@ -117,8 +117,8 @@ class AppCallbacks:
         if isinstance(settings, (list, tuple)):  # the settings widgets' raw values
             settings = self.settings(*settings)
         return A.build_config(self.base, input=Path(state["input"]), ckpt_path=self.checkpoint(ckpt),
-                              mask=mask or "auto", box=box, mask_file=_path(mask_file), calibration=_path(calib), view=view,
-                              settings=settings)
+                              mask=mask or "auto", box=box, mask_file=_path(mask_file), calibration=_path(calib),
+                              view=view, settings=settings)
 
     # -- upload and preview ------------------------------------------------------------------------
     def upload(self, files, state: Optional[Dict[str, Any]], ckpt, mask, box, mask_file, calib, view,
@@ -158,8 +158,11 @@ class AppCallbacks:
             return img, status_error(p.error)
         b = A.parse_box(box) if mask == A.MASK_BOX else None
         area = float((p.mask > 0.5).mean())
-        return A.overlay(p.rgb, p.mask, b), (f"{what}: mask of {p.frame} from {p.source} covers {100 * area:.1f} % of "
-                                             f"the image. Press Reconstruct.")
+        text = f"{what}: mask of {p.frame} from {p.source} covers {100 * area:.1f} % of the image. Press Reconstruct."
+        if p.unreadable:
+            text += (f" ({len(p.unreadable)} unreadable frame{'s' if len(p.unreadable) > 1 else ''} before it will "
+                     f"fail: {p.unreadable[0]})")
+        return A.overlay(p.rgb, p.mask, b), text
 
     def click(self, state, x: int, y: int, box: str) -> Tuple[Dict[str, Any], str, str]:
         """A click on the preview at pixel (x, y): the first click sets a corner, the second the
@@ -191,9 +194,11 @@ class AppCallbacks:
         ev.set()
         return "Stopping after the current frame ..."
 
-    def run(self, state, ckpt, mask, box, mask_file, calib, view, settings) -> Iterator[RunUpdate]:
+    def run(self, state, ckpt, mask, box, mask_file, calib, view, settings,
+            colour: str = "RGB") -> Iterator[RunUpdate]:
         """Reconstruct every frame (``moremouse.reconstruct.runner.Run`` in a worker thread); yields
-        a :class:`RunUpdate` after every frame and at the end. User errors end it with one line."""
+        a :class:`RunUpdate` after every frame (showing the newest one, its mesh in ``colour``) and
+        at the end (showing the first). User errors end it with one line."""
         state = state if state is not None else {}
         try:
             cfg = self.config(state, ckpt, mask, box, mask_file, calib, view, settings)
@@ -229,19 +234,19 @@ class AppCallbacks:
                     frames = [r["name"] for r in records if r["status"] in ("ok", "skipped")]
                     state["frames"] = frames
                     shown = rec["status"] in ("ok", "skipped")
-                    view_ = self.frame_view(state, len(frames) - 1, "RGB") if shown else None
+                    view_ = self.frame_view(state, len(frames) - 1, colour) if shown else None
                     yield RunUpdate(_progress_line(records, total), _table(records), frames, view_, (done, total))
                 elif kind == "error":
                     yield RunUpdate(status_error(payload), _table(records), state["frames"], finished=True)
                     return
                 else:
-                    yield self._finished(state, payload, records)
+                    yield self._finished(state, payload, records, colour)
                     return
         finally:
             ev.set()  # the page went away or the run ended: a worker still running stops after its frame
             self.stops.pop(state["root"], None)
 
-    def _finished(self, state, summary, records) -> RunUpdate:
+    def _finished(self, state, summary, records, colour: str = "RGB") -> RunUpdate:
         out = Path(summary["out"])
         records = A.read_frames_json(out) or records
         frames = [r["name"] for r in records if r["status"] in ("ok", "skipped")]
@@ -252,7 +257,7 @@ class AppCallbacks:
         lines += [f"- failed **{f['name']}**: {f['reason']}" for f in summary["failed_frames"]]
         if summary["exit_code"]:
             lines[0] = status_error(lines[0])
-        view_ = self.frame_view(state, 0, "RGB") if frames else None
+        view_ = self.frame_view(state, 0, colour) if frames else None
         downloads = [str(p) for p in A.run_files(out)]
         if frames:
             downloads.append(str(A.zip_outputs(out, Path(state["root"]) / f"{out.name}.zip")))

@@ -148,18 +148,23 @@ def build(cb: AppCallbacks) -> gr.Blocks:
 
         frame_outputs = [viewer, sheet, turn, kp_img, downloads, info]
 
-        def frame_updates(fv) -> List[Any]:
+        def frame_updates(fv, shown_model: Any = None) -> List[Any]:
+            """Widget values of a frame view. The 3D view is left alone when it already shows that
+            file: Gradio's Model3D drops a model whose viewer is still loading when the same value
+            arrives again, and the view would stay empty."""
             if fv is None:
                 return [gr.skip()] * len(frame_outputs)
-            return [fv.model, fv.sheet, fv.turntable, fv.keypoints, fv.downloads, fv.info]
+            model = gr.skip() if fv.model == shown_model else fv.model
+            return [model, fv.sheet, fv.turntable, fv.keypoints, fv.downloads, fv.info]
 
         def track_updates(tr, ax, picked):
             table_, names, picked, note = cb.trajectories(tr, ax, picked)
             return table_, gr.update(choices=names, value=picked), note
 
-        def do_run(st, ax, *args, progress=gr.Progress()):
+        def do_run(st, ax, col, *args, progress=gr.Progress()):
             upd: RunUpdate
-            for upd in cb.run(st, *args[:6], list(args[6:])):
+            shown = None
+            for upd in cb.run(st, *args[:6], list(args[6:]), colour=col):
                 if upd.progress is not None:
                     done, total = upd.progress
                     progress((done, total), desc="reconstructing", unit="frames")
@@ -169,18 +174,20 @@ def build(cb: AppCallbacks) -> gr.Blocks:
                 tail = [gr.skip()] * 5
                 if upd.finished:
                     tail = [upd.run_downloads or None, upd.tracks, *track_updates(upd.tracks, ax, None)]
-                yield (st, upd.status, upd.table, slider_upd, *frame_updates(upd.frame), *tail)
+                views = frame_updates(upd.frame, shown)
+                shown = upd.frame.model if upd.frame is not None else shown
+                yield (st, upd.status, upd.table, slider_upd, *views, *tail)
 
         run_outputs = [state, status, table, slider, *frame_outputs, run_downloads, tracks, plot, kp_pick, kp_note]
-        run_btn.click(do_run, [state, axis, *mask_inputs, *settings], run_outputs)
+        run_btn.click(do_run, [state, axis, colour, *mask_inputs, *settings], run_outputs)
         stop_btn.click(cb.stop, state, status)
 
         def do_frame(st, i, c):
             return frame_updates(cb.frame_view(st, i, c))
 
-        slider.release(do_frame, [state, slider, colour], frame_outputs)
-        slider.change(do_frame, [state, slider, colour], frame_outputs)
-        colour.change(do_frame, [state, slider, colour], frame_outputs)
+        # user input only: a programmatic slider change (the run's own updates) must not resend the model
+        slider.input(do_frame, [state, slider, colour], frame_outputs)
+        colour.input(do_frame, [state, slider, colour], frame_outputs)
 
         def do_tracks(tr, ax, picked):
             tab, _, note = track_updates(tr, ax, picked)
