@@ -1,13 +1,21 @@
-"""``synthetic`` pose prior: seeded, smooth, anatomically limited behaviour sequences.
+"""Pose priors: ``synthetic`` (seeded behaviour sequences) and ``dannce`` (real labelled poses).
 
-Stands in for the markerless_mouse_1 motion: a mouse walking, turning, rearing, crouching,
+``synthetic`` stands in for the markerless_mouse_1 motion: a mouse walking, turning, rearing, crouching,
 grooming and exploring inside a square open field (default 40 cm, floor z = 0, mm).
 Works with any :class:`~moremouse.body.articulated.ArticulatedBody` through its
 ``joint_groups()``: per-joint deltas are expressed in the canonical frame and converted to each
 model's θ (which may replace non-identity rest rotations, as for MAMMAL).
+
+``dannce`` serves Ψ fitted to the 81 hand-labelled 3D frames of markerless_mouse_1
+(:mod:`moremouse.body.dannce_poses`), laid out so that the dense-view data's time split (first third
+train, last third eval) takes train poses from video frames 0–5999 and eval poses from 12000–17999,
+as the paper splits that sequence.
 """
 
 from __future__ import annotations
+
+import sys
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -136,4 +144,88 @@ class SyntheticPosePrior:
         return params
 
 
-__all__ = ["SyntheticPosePrior", "time_split", "SPLITS"]
+def spread_index(num_positions: int, num_items: int) -> np.ndarray:
+    """(num_positions,) indices into ``num_items`` items, evenly spread and in order: position p gets
+    item round(p·(n−1)/(L−1)). L ≥ n repeats items in runs; an even subset of the L positions of n
+    entries (``data.plan.even_subset``) then meets every item exactly once. L < n picks items evenly."""
+    L, n = int(num_positions), int(num_items)
+    if n < 1:
+        raise ValueError("spread_index needs at least one item")
+    if L <= 1:
+        return np.zeros(max(L, 0), dtype=np.int64)
+    return np.rint(np.arange(L) * (n - 1) / (L - 1)).astype(np.int64)
+
+
+@register("pose_prior", "dannce")
+class DannceFitPosePrior:
+    """Real poses: Ψ of ``body`` fitted to the 81 labelled 3D frames of DANNCE markerless_mouse_1.
+
+    The fit (:func:`moremouse.body.dannce_poses.dannce_poses`: 22 keypoints through the body's own
+    regressor, robust, pose prior, shared shape) is read from the user cache, or made on first use
+    (30-90 s, one progress line per stage on stderr). Needs the real asset
+    ``real/markerless_mouse_1/labels.npz`` (one-line error naming it when absent).
+
+    :meth:`sample_sequence` (T) fills the positions of :func:`time_split` (T, split) with the
+    labelled frames of the same split by *video* frame (:data:`~moremouse.body.dannce_poses.SPLIT_FRAMES`:
+    train 0–5999, 40 frames; val 6000–11999, 26; test 12000–17999, 15), in frame order, evenly
+    spread (:func:`spread_index`). The dense-view data takes its train frames from the first third
+    and its eval frames from the last, so with ``data.generation.train.max_frames=40`` and
+    ``eval.max_frames=15`` every labelled frame of the split is used once; larger values repeat frames.
+
+    Args:
+        body: the body model whose Ψ is fitted (its θ layout).
+        fit: options of :class:`~moremouse.body.fit_keypoints.KeypointFitOptions` (part of the cache key).
+        assets: folder holding ``real/`` (null: the shared-assets lookup, ``$MOREMOUSE_ASSETS``).
+        version: the fit version the config was written for
+            (:data:`~moremouse.body.dannce_poses.FIT_VERSION`); it is in the config so that the
+            dense-view dataset's folder hash changes with the fit. Another value is refused.
+    """
+
+    def __init__(self, body, fit: Optional[dict] = None, assets: Optional[str] = None, version: Optional[int] = None):
+        from .dannce_poses import FIT_VERSION, dannce_poses
+        from .fit_keypoints import KeypointFitOptions
+
+        if version is not None and version != FIT_VERSION:
+            raise ConfigError(f"pose_prior.version={version} but this code fits DANNCE poses with version "
+                              f"{FIT_VERSION}: set pose_prior.version={FIT_VERSION} (a dataset made with the old "
+                              f"fit keeps its own folder)")
+        KeypointFitOptions.from_dict(fit)  # refuse bad options before any work
+        self.body = body
+        self.params, self.frame_index, self.report = dannce_poses(
+            body, dict(fit) if fit else None, assets_root=assets,
+            progress=lambda line: print(f"pose_prior dannce: {line}", file=sys.stderr, flush=True))
+        dtype = body.rest_vertices.dtype
+        self.params = self.params.to(dtype=dtype)
+
+    def split(self, split: str) -> Tuple[PoseParams, np.ndarray]:
+        """(PoseParams, video frame indices) of the labelled frames of ``split`` (train / val / test)."""
+        from .dannce_poses import split_mask
+
+        idx = np.nonzero(split_mask(self.frame_index, split))[0]
+        return self.params[torch.as_tensor(idx)], self.frame_index[idx]
+
+    def sequence_frames(self, num_frames: int) -> np.ndarray:
+        """(T,) index into the labelled frames of each position of :meth:`sample_sequence` (T)."""
+        from .dannce_poses import split_mask
+
+        T = int(num_frames)
+        if T < 1:
+            raise ConfigError(f"pose prior dannce: num_frames must be >= 1, got {num_frames}")
+        out = np.zeros(T, dtype=np.int64)
+        for s in SPLITS:
+            pos = np.asarray(time_split(T, s))
+            if not len(pos):
+                continue
+            items = np.nonzero(split_mask(self.frame_index, s))[0]
+            if not len(items):
+                raise ConfigError(f"pose prior dannce: no labelled frame in the {s} range")
+            out[pos] = items[spread_index(len(pos), len(items))]
+        return out
+
+    def sample_sequence(self, num_frames: int) -> PoseParams:
+        """T frames of the fitted Ψ (float): θ (T,J,3), B (T,NB), heading-only r, t and s in the
+        DANNCE world (mm, floor z = 0)."""
+        return self.params[torch.as_tensor(self.sequence_frames(num_frames))]
+
+
+__all__ = ["DannceFitPosePrior", "SyntheticPosePrior", "spread_index", "time_split", "SPLITS"]
