@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH_PINS)
-	$(PY) -m pip install -q -e '.[dev]' $(TORCH_PINS)
+	$(PY) -m pip install -q -e '.[dev,app]' 'playwright>=1.40' $(TORCH_PINS)   # app, playwright: moremouse-app and its browser test
 	$(PY) -m pip install -q --no-deps -e plugins/moremouse-upstream   # lists the paper's upstream methods with their status
 	touch $@
 

@@ -216,7 +216,12 @@ def test_reconstruct_reports_every_frame_and_a_failed_one_does_not_stop_the_rest
     f = A.frame_files(tmp_path / "out", "a")
     assert f.glb and f.sheet and f.record["status"] == "ok"
     assert [p.name for p in f.downloads][:3] == ["mesh.glb", "mesh.obj", "mesh.ply"]
-    assert [p.name for p in A.run_files(tmp_path / "out")] == ["frames.json", "run.json"]
+    # every keypoint file the run wrote is offered (none when the reconstruction writes none)
+    run = [p.name for p in A.run_files(tmp_path / "out")]
+    assert run[:2] == ["frames.json", "run.json"]
+    assert sorted(run[2:]) == sorted(p.name for p in (tmp_path / "out").glob("keypoints*") if p.is_file())
+    assert {p.name for p in f.downloads} >= {p.name for p in f.folder.glob("keypoints*")}
+    assert (f.keypoints_png is None) == (not (f.folder / "keypoints.png").is_file())
 
 
 def test_stop_between_frames_keeps_the_finished_ones_and_resumes(tmp_path, base, cache):
@@ -353,8 +358,15 @@ def test_callbacks_upload_preview_click_run_and_show(tmp_path, base, cache):
     assert updates[1].progress == (1, 1) and updates[1].frame.model.endswith("mesh.glb")
     last = updates[-1]
     assert last.finished and last.status.startswith("Done: 1 reconstructed") and last.table[0][:2] == ["mouse", "ok"]
-    assert {Path(p).name for p in last.run_downloads} >= {"frames.json", "run.json"}
-    assert any(p.endswith(".zip") for p in last.run_downloads) and last.tracks is None
+    out = Path(state["out"])
+    assert {Path(p).name for p in last.run_downloads} >= {"frames.json", "run.json"} | \
+        {p.name for p in out.glob("keypoints*")}
+    assert any(p.endswith(".zip") for p in last.run_downloads)
+    if (out / "keypoints.csv").is_file():  # the trajectories come from the run's keypoints.csv
+        assert last.tracks["frames"] == ["mouse"] and len(last.tracks["tracks"]) == 22
+        assert cb.frame_view(state, 0, "RGB").keypoints.endswith("keypoints.png")
+    else:
+        assert last.tracks is None
     with zipfile.ZipFile(next(p for p in last.run_downloads if p.endswith(".zip"))) as zf:
         assert "mouse/mesh.glb" in zf.namelist() and not any(n.startswith(".") for n in zf.namelist())
     fv = cb.frame_view(state, 0, "embedding")

@@ -100,14 +100,34 @@ def browser():
         b.close()
 
 
-@pytest.fixture(scope="module")
-def synthetic_photo(default_data_root, tmp_path_factory):
-    """A held-out render of the embedded default's dense-view set (never seen in training)."""
-    from moremouse.data.dataset import DenseViewDataset
+def held_out_render(cache: Path) -> np.ndarray:
+    """View 0 of the first held-out scene of the embedded default's dense-view set (``experiment=full``),
+    rendered alone by the data set's own generator (the same pixels as that scene's stored view, without
+    generating the whole set; the body's embedding is shared with the other tests through ``cache``)."""
+    from unittest import mock
 
-    ds = DenseViewDataset(str(default_data_root), "eval")
-    rgb = ds.reader.views(ds.indices[0], [0], ["rgb"])["rgb"][0]
+    from hydra import compose, initialize_config_dir
+
+    from moremouse.configs import register_resolvers
+    from moremouse.data.generate import DenseViewGenerator
+    from moremouse.utils.config import plain_dict
+
+    register_resolvers()
+    configs = Path(__file__).resolve().parents[1] / "src" / "moremouse" / "configs"
+    with mock.patch.dict(os.environ, {"MOREMOUSE_CACHE": str(cache)}):
+        with initialize_config_dir(str(configs), version_base=None):
+            cfg = compose("train", overrides=["experiment=full", f"paths.cache_dir={cache}"])
+        gen = DenseViewGenerator(plain_dict(cfg.data)["generation"], cfg.body, cfg.pose_prior, root=cache / "unused",
+                                 device="cpu")
+        spec = next(s for split, _, specs in gen.table if split == "eval" for s in specs)
+        return gen.render(spec)["views"]["rgb"][0]
+
+
+@pytest.fixture(scope="module")
+def synthetic_photo(shared_cache, tmp_path_factory):
+    """A held-out synthetic render (never seen in training) as a PNG."""
     path = tmp_path_factory.mktemp("synthetic") / "synthetic_mouse.png"
+    rgb = held_out_render(Path(shared_cache))
     Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
     return path
 
@@ -202,6 +222,13 @@ def reconstruct_and_check(page, tmp_path: Path, tag: str, work: Path):
     assert len(mesh.faces) > 100 and "_EMBEDDING" in mesh.vertex_attributes
     on_disk = sorted(work.rglob("mesh.glb"), key=lambda p: p.stat().st_mtime)[-1]
     assert glb.read_bytes() == on_disk.read_bytes()
+    # keypoint files, whenever the reconstruction wrote them: the skeleton picture and the run's files
+    if (on_disk.parent / "keypoints.png").is_file():
+        page.get_by_role("tab", name="Keypoints").click()
+        page.wait_for_selector("#keypoints img", timeout=30000)
+        for name in sorted(p.name for p in on_disk.parent.parent.glob("keypoints*") if p.is_file()):
+            assert page.locator(f"#run-downloads a[download='{name}']").count() == 1, name
+        page.get_by_role("tab", name="3D").click()
     print(f"{tag}: run {t1 - t0:.1f} s, 3D views and download {time.time() - t1:.1f} s")
     return rgb_stats, emb
 
