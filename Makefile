@@ -5,8 +5,10 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 PYTEST_ARGS ?=
+#: the development selection: everything but the tests marked slow (CLI runs end to end, trainings)
+FAST_MARKERS ?= not slow
 
-.PHONY: setup train test bench clean-venv
+.PHONY: setup train test test-fast bench clean-venv
 
 setup: $(VENV)/.installed
 
@@ -23,6 +25,9 @@ train: setup
 
 test: setup
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-fast: setup
+	$(PY) -m pytest -q -m "$(FAST_MARKERS)" $(PYTEST_ARGS)
 
 bench: setup
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -60,6 +60,7 @@ def test_agam_train_resume_and_rebuild(tmp_path, shared_cache):
     assert out["rgb"].shape == (2, 28, 32, 3) and float(out["mask"].max()) > 0.5
 
 
+@pytest.mark.slow
 def test_agam_unknown_key_refused(tmp_path, shared_cache):
     r = _train(["+avatar.uv_resolutoin=16", f"hydra.run.dir={tmp_path / 'bad'}"], tmp_path, shared_cache)
     assert r.returncode != 0 and "uv_resolutoin" in r.stderr and "Traceback" not in r.stderr

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 FRAME0 = "real/markerless_mouse_1/frame0_mammal"
-pytestmark = pytest.mark.assets(f"{FRAME0}/mammal_fits_world_mm/mouse_frame0.obj")
+# slow: the module's capture import and avatar fits take ~15 s on 2 cores
+pytestmark = [pytest.mark.assets(f"{FRAME0}/mammal_fits_world_mm/mouse_frame0.obj"), pytest.mark.slow]
 SIZE = (64, 57)  # 1/10 of the 640x569 tiles
 QUICK_FIT = {"iterations": [0, 1, 1]}  # a rough fit: enough to test the plumbing, not the residual
 

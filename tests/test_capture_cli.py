@@ -35,6 +35,7 @@ def test_presets_compose():
     assert _cfg([])["num_frames"] == 300 and _cfg(["capture=tiny"])["num_frames"] == 4
 
 
+@pytest.mark.slow
 def test_resume_after_interruption(tmp_path):
     cfg = _cfg(TINY)
     out = tmp_path / "cap"

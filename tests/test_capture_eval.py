@@ -55,6 +55,7 @@ def _set(root, **kw):
     return CaptureEvalSet(str(root), cfg, input_fraction=0.75, input_size=(32, 32))
 
 
+@pytest.mark.slow
 def test_params_placement_puts_the_true_mesh_on_the_targets(capture):
     root, cfg = capture
     ds = _set(root, placement="params")

@@ -109,6 +109,7 @@ def test_ckpt_alias_is_deprecated_and_must_agree(capsys):
         resolve_ckpt(OmegaConf.create({}))
 
 
+@pytest.mark.slow
 def test_train_cli_refuses_a_misspelt_key_before_any_work(tmp_path):
     import os
     import subprocess

@@ -97,6 +97,7 @@ def _scene(renderer, res=64):
     return src.render_scene(1, orthogonal_eval_rig(resolution=res))
 
 
+@pytest.mark.slow
 def test_gaussians_renderer_renders_the_dense_view_mesh_source():
     """``data.generation.renderer.name=gaussians`` (a TypeError before): the mesh as flat Gaussians."""
     from omegaconf import OmegaConf

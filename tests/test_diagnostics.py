@@ -196,6 +196,7 @@ def test_checkpoint_listing(tmp_path, ckpts):
     assert D.resolve_checkpoint(str(d / "step0000002.ckpt")) == (d / "step0000002.ckpt", tmp_path / "run")
 
 
+@pytest.mark.slow
 def test_cli_prints_json_last_line_with_curve(tmp_path, ckpts, ball_root):
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)

@@ -191,6 +191,7 @@ def test_scores_of_an_oracle(frames):
     assert np.allclose(res["cross_view_iou"], 1.0) and res["summary"]["cross_view_iou_mean"] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 @needs_frame0
 @pytest.mark.parametrize("frame", ["world", "input_view"])
 def test_tiny_network_in_both_frames(real_root, tmp_path, frame):

@@ -102,6 +102,7 @@ def test_infinite_weights_are_never_saved(tmp_path):
     assert not list((tmp_path / "checkpoints").glob("*.ckpt"))  # the step's checkpoint callback never ran
 
 
+@pytest.mark.slow
 def test_train_cli_stops_on_a_nonfinite_loss(tmp_path, shared_cache):
     run = tmp_path / "run"
     r = cli("train", *SMOKE, "optim.lr=1e30", "checkpoint.every_n_steps=1", "trainer.max_steps=4",
@@ -118,6 +119,7 @@ def test_train_cli_stops_on_a_nonfinite_loss(tmp_path, shared_cache):
 
 # -- nothing to do -----------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("override, key", [("eval.max_scenes=0", "eval.max_scenes"),
                                            ("trainer.max_steps=0", "trainer.max_steps")])
 def test_train_that_would_do_nothing_is_refused(tmp_path, override, key):
@@ -140,6 +142,7 @@ def test_eval_with_no_scenes_is_refused(tmp_path):
 
 # -- types and sizes before any work -----------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("override, expected", [
     ("trainer.max_steps=abc", "trainer.max_steps must be an integer >= 1 (or -1), got 'abc'"),
     ("model.render_resolution=0", "model.render_resolution must be an integer >= 1 and <= 8192, got 0"),

@@ -79,6 +79,7 @@ def test_run_lock_of_a_killed_process_is_free(tmp_path):
     RunLock(tmp_path).acquire().release()  # the OS dropped the dead holder's lock: no stale lock
 
 
+@pytest.mark.slow
 def test_second_train_into_a_held_folder_is_refused(tmp_path):
     from moremouse.cli.run_guard import RunLock
 
@@ -96,6 +97,7 @@ def test_second_train_into_a_held_folder_is_refused(tmp_path):
     assert not (tmp_path / "cache" / "data").exists()  # refused before the dataset was set up
 
 
+@pytest.mark.slow
 def test_default_run_folders_of_concurrent_runs_differ(tmp_path):
     env = dict(os.environ, MOREMOUSE_CACHE=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-c", "from moremouse.cli.train import main; main()", "experiment=smoke",
@@ -110,6 +112,7 @@ def test_default_run_folders_of_concurrent_runs_differ(tmp_path):
 
 # -- resume ------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_new_run_into_a_trained_folder_leaves_it_untouched(trained, shared_cache):
     tmp, run = trained
     before, log_before = digest(run), (run / "_hydra.log").read_bytes()
@@ -119,6 +122,7 @@ def test_new_run_into_a_trained_folder_leaves_it_untouched(trained, shared_cache
     assert (run / "_hydra.log").read_bytes() == log_before  # the job log is not appended to either
 
 
+@pytest.mark.slow
 def test_resume_with_other_settings_is_refused_before_any_write(trained, shared_cache):
     tmp, run = trained
     before = digest(run)
@@ -131,6 +135,7 @@ def test_resume_with_other_settings_is_refused_before_any_write(trained, shared_
     assert digest(run) == before
 
 
+@pytest.mark.slow
 def test_resume_keeps_the_original_config(trained, shared_cache):
     tmp, run = trained
     original = (run / "config.yaml").read_bytes()
@@ -159,6 +164,7 @@ def test_hparam_differences_name_every_key():
 
 # -- moremouse-eval out=DIR --------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_eval_refuses_a_nonempty_out(trained, shared_cache):
     tmp, run = trained
     before = digest(run)
@@ -184,6 +190,7 @@ def test_refuse_nonempty_rules(tmp_path):
 
 # -- moremouse-render into an existing data.root -----------------------------------------------
 
+@pytest.mark.slow
 def test_render_refuses_a_root_made_with_other_settings(tmp_path):
     root = tmp_path / "data"
     r = cli("render", *RENDER, f"data.root={root}", f"hydra.run.dir={tmp_path / 'r1'}", cwd=tmp_path,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
@@ -22,6 +23,7 @@ def expected_decoder_params(P=64, C=512, layers=12, inner=16 * 64, ctx=768, out=
     return 3 * P * P * C + layers * block + 2 * C + C * out * up * up + out
 
 
+@pytest.mark.slow
 def test_paper_config_shapes_and_reduced_forward():
     torch.manual_seed(0)
     cfg = OmegaConf.load(CONFIGS / "paper.yaml")

@@ -96,7 +96,7 @@ def test_field_autograd_blocks_match_one_pass(monkeypatch):
             assert torch.allclose(a, b, rtol=1e-5, atol=1e-6 * b.abs().max().item())
 
 
-@pytest.mark.parametrize("mode", ["eval", "train", "normals", "checkpoint"])
+@pytest.mark.parametrize("mode", ["eval", "train", "normals", pytest.param("checkpoint", marks=pytest.mark.slow)])
 def test_renderer_autograd_blocks_match_one_pass(monkeypatch, mode):
     """A dense render with autograd on the CPU runs its rays in blocks of GRAD_BLOCK samples: the
     same image and the same gradients as one pass (training mode: the same stratified samples;

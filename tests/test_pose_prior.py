@@ -56,6 +56,7 @@ def test_behaviours_all_occur_over_a_long_sequence(procedural):
     assert (W.max(0) > 0.99).all(), dict(zip(BEHAVIOURS, W.max(0)))
 
 
+@pytest.mark.slow
 @pytest.mark.assets("mammal_mouse", "other/google_mouse_pose_analysis")
 def test_other_models():
     for name, kw in (("mammal", {"drop_mouth_interior": True}), ("google", {})):

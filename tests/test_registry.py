@@ -85,6 +85,7 @@ def test_broken_plugin_is_reported_and_rest_works(monkeypatch):
     assert reg.entries("rig")["rig"]["good_rig"].origin == "plugin:good_pkg"
 
 
+@pytest.mark.slow
 def test_every_kind_listed_by_cli():
     """Every kind is listed with exactly its registered components (none empty), each with its
     origin; a heading alone would also pass for a kind that lists nothing."""

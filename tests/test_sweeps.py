@@ -85,6 +85,7 @@ def test_paper_config_shapes():
     assert cfg.body.name == "mammal"
 
 
+@pytest.mark.slow
 def test_paper_system_instantiates_with_paper_shapes():
     """Build the paper-scale LightningModule with its whole objective (random-init encoder; the
     LPIPS trunk explicitly random since the ImageNet weights are not available offline) and check

@@ -46,6 +46,7 @@ def _random_official(cfg, seed=0):
     return out
 
 
+@pytest.mark.slow
 def test_official_key_set_fits_paper_size_model_on_meta():
     """Every official key (TripoSR config.yaml shapes, ~420M parameters) lands on a parameter of
     the paper-size model=triposr with the right shape, and every parameter gets one."""

@@ -244,6 +244,7 @@ def test_canonical_yaw_search_recovers_a_known_yaw():
     assert abs(p.scale * 2.5 - 1) < 0.05, p.scale  # the canonical size normalisation is undone (measured 0.402)
 
 
+@pytest.mark.slow
 def test_triposr_official_runs_end_to_end_with_official_key_names(tmp_path):
     """The official-weight path, on configs/model/triposr_tiny.yaml with a random state dict under the
     official key names: builds, loads strictly, predicts into target cameras and passes the contract."""
