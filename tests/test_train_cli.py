@@ -63,7 +63,9 @@ def test_outputs(smoke_run):
     results = json.loads((run / "eval" / "all_methods.json").read_text())
     # the results table holds every method with the numbers of all_methods.json (not only its labels)
     table = _md_rows(md, "| Method | PSNR")
-    assert list(table) == ["moremouse", "moremouse_nerf", "template", "mean_target", "retrieval", "retrieval_oracle"]
+    # the main row uses the estimated input-camera orientation; the true camera is the ORACLE row
+    assert list(table) == ["moremouse", "moremouse_given_camera", "moremouse_nerf", "template", "mean_target",
+                           "retrieval", "retrieval_oracle"]
     for method, cells in table.items():
         assert abs(_cell(cells[0]) - results[method]["psnr"]) < 1e-3 and 0 <= _cell(cells[3]) <= 1, (method, cells)
     # the model is also scored with a blank and a shuffled input; the flags are booleans
@@ -161,7 +163,7 @@ def test_eval_cli_on_checkpoint(smoke_run, shared_cache):
                        capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = {row["method"]: row for row in csv.DictReader(open(out / "results.csv"))}
-    assert set(rows) == {"moremouse", "template", "mean_target", "retrieval", "retrieval_oracle"}
+    assert set(rows) == {"moremouse", "moremouse_given_camera", "template", "mean_target", "retrieval", "retrieval_oracle"}
     assert json.loads((out / "summary.json").read_text())["psnr"] == pytest.approx(float(rows["moremouse"]["psnr"]))
 
 

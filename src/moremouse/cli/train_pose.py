@@ -25,7 +25,7 @@ def run(cfg: DictConfig) -> dict:
     out = Path(cfg.get("out") or cfg.paths.output_dir)
     gen, body, prior = resolve_generation(cfg.data.generation), plain_dict(cfg.body), plain_dict(cfg.pose_prior)
     ecfg = dataclass_from(PoseEvalConfig, cfg.get("eval"), "eval")   # checked before the training
-    res = run_pose_training({k: cfg[k] for k in ("estimator", "bank", "train")}, gen, body, prior, out,
+    res = run_pose_training({k: cfg.get(k) for k in ("estimator", "bank", "train", "extra_sources")}, gen, body, prior, out,
                             progress=bool(cfg.progress), val_frames=ecfg.max_frames)
     report = evaluate_all(res["net"], res["body"], res["source"], gen, body, prior, res["bank"], ecfg, res["spec"],
                           res["center"], res["mm_to_unit"], bool(cfg.progress))

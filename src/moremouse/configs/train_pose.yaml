@@ -27,6 +27,8 @@ bank:                        # the training renders (moremouse.pose.bank.BankSpe
   input_size: 64             # preprocessed input side (the tiny network's)
   input_fraction: 0.75       # mask extent / input side, as data.sample.input_fraction
   seed: 0
+extra_sources: []            # further pose sources rendered into the bank (their training thirds), e.g. the real
+                             # DANNCE poses with rearing: [{pose_prior: {name: dannce}, max_frames: 40, views_per_frame: 64}]
 train:                       # moremouse.pose.train.PoseTrainConfig
   steps: 2000
   batch_size: 32

@@ -8,9 +8,9 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 import torch
@@ -41,6 +41,54 @@ def write_json(path: Path, obj: Any) -> None:
         tmp.write_text(json.dumps(obj, indent=1, default=float))
 
 
+def concat_banks(banks: List[Dict[str, np.ndarray]]) -> Dict[str, np.ndarray]:
+    """One bank of several (their per-frame arrays stacked, ``view_frame`` offset to match)."""
+    if len(banks) == 1:
+        return banks[0]
+    out: Dict[str, np.ndarray] = {}
+    offset = 0
+    keys = [k for k in banks[0] if all(k in b for b in banks)]    # K_pre may be absent from cached banks
+    parts: Dict[str, List[np.ndarray]] = {k: [] for k in keys}
+    for b in banks:
+        for k in keys:
+            parts[k].append(b[k] + offset if k == "view_frame" else b[k])
+        offset += len(b["frames"])
+    for k, v in parts.items():
+        out[k] = np.concatenate(v)
+    return out
+
+
+def _plain_list(x: Any) -> List[Any]:
+    if x is None:
+        return []
+    from omegaconf import ListConfig, OmegaConf
+
+    if isinstance(x, ListConfig):
+        return OmegaConf.to_container(x, resolve=True)
+    if not isinstance(x, (list, tuple)):
+        raise ConfigError(f"extra_sources must be a list of {{pose_prior, max_frames, views_per_frame}}, got {type(x).__name__}")
+    return [plain_dict(e) for e in x]
+
+
+def extra_banks(extra: Any, generation: Dict[str, Any], body_cfg: Dict[str, Any], spec: BankSpec,
+                progress: bool) -> List[Dict[str, np.ndarray]]:
+    """Banks of further pose sources (``extra_sources``: a list of ``{pose_prior: {...}, max_frames,
+    views_per_frame}``), rendered by the same body, texture and renderer from their training thirds."""
+    banks = []
+    for i, e in enumerate(_plain_list(extra)):
+        e = plain_dict(e)
+        prior = plain_dict(e.pop("pose_prior", None))
+        if not prior:
+            raise ConfigError(f"extra_sources[{i}] needs a pose_prior config")
+        bad = set(e) - {"max_frames", "views_per_frame"}
+        if bad:
+            raise ConfigError(f"extra_sources[{i}]: unknown keys {sorted(bad)}; known max_frames, views_per_frame, pose_prior")
+        sub = replace(spec, max_frames=e.get("max_frames", spec.max_frames),
+                      views_per_frame=int(e.get("views_per_frame", spec.views_per_frame)))
+        banks.append(load_or_build_bank(generation, body_cfg, prior, sub, None, progress))
+    return banks
+
+
 def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg: Dict[str, Any],
                       prior_cfg: Dict[str, Any], out: Path, progress: bool = True, val_frames: int = 48,
                       source: Any = None) -> Dict[str, Any]:
@@ -63,7 +111,8 @@ def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg:
     est_cfg = {**plain_dict(cfg["estimator"]), "num_joints": body.num_joints, "num_bone_params": body.num_bone_params,
                "input_size": spec.input_size}
     net = build_from_cfg("pose_estimator", est_cfg)
-    bank = load_or_build_bank(generation, body_cfg, prior_cfg, spec, source, progress)
+    bank = concat_banks([load_or_build_bank(generation, body_cfg, prior_cfg, spec, source, progress),
+                         *extra_banks(cfg.get("extra_sources"), generation, body_cfg, spec, progress)])
     val = load_or_build_bank(generation, body_cfg, prior_cfg,
                              BankSpec(split="eval", max_frames=val_frames, views=["front", "back", "left", "right"],
                                       render_size=spec.render_size, input_size=spec.input_size,
@@ -75,6 +124,7 @@ def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg:
           "center": center, "mm_to_unit": mm_to_unit,
           "input_size": spec.input_size, "input_fraction": spec.input_fraction,
           "training": {"bank": asdict(spec), "train": asdict(tcfg), "seconds": round(seconds, 1),
+                       "extra_sources": _plain_list(cfg.get("extra_sources")),
                        "bank_views": int(len(bank["rgb"])), "bank_frames": int(len(bank["frames"]))}}
     save_pose_checkpoint(out / "pose_estimator.pt", net, hp)
     write_json(out / "history.json", history)
@@ -82,4 +132,4 @@ def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg:
             "spec": spec, "center": center, "mm_to_unit": mm_to_unit}
 
 
-__all__ = ["run_pose_training", "write_json", "dataclass_from"]
+__all__ = ["run_pose_training", "write_json", "dataclass_from", "concat_banks", "extra_banks"]
