@@ -216,3 +216,28 @@ def test_sphere_input_camera_takes_the_estimated_viewpoint():
         input_camera(CameraConfig(), (100, 120), torch.tensor([60.0, 50.0]), 40.0, torch.eye(3), (100, 120))
     with pytest.raises(ConfigError, match="camera.viewpoint"):
         CameraConfig(viewpoint="guess")
+
+
+def test_concat_banks_offsets_frames_and_refuses_bad_extra_sources():
+    from moremouse.errors import ConfigError
+    from moremouse.pose.bank import BankSpec
+    from moremouse.pose.run import concat_banks, extra_banks
+
+    def bank(nf, v, with_k=True):
+        b = {"rgb": np.zeros((nf * v, 4, 4, 3), np.uint8), "mask": np.zeros((nf * v, 4, 4), np.uint8),
+             "direction": np.zeros((nf * v, 3), np.float32), "view_frame": np.repeat(np.arange(nf), v),
+             "frames": np.arange(nf), "keypoints": np.random.rand(nf, 22, 3).astype(np.float32),
+             "theta": np.zeros((nf, 2, 3), np.float32), "bone_lengths": np.zeros((nf, 0), np.float32)}
+        if with_k:
+            b["K_pre"] = np.zeros((nf * v, 3, 3), np.float32)
+        return b
+
+    a, b = bank(3, 2, with_k=False), bank(2, 4)
+    c = concat_banks([a, b])
+    assert len(c["rgb"]) == 14 and len(c["frames"]) == 5 and "K_pre" not in c
+    # every view still points at its own frame's keypoints
+    assert np.array_equal(c["keypoints"][c["view_frame"][6:]], b["keypoints"][b["view_frame"]])
+    with pytest.raises(ConfigError, match="pose_prior"):
+        extra_banks([{"max_frames": 3}], {}, {}, BankSpec(), False)
+    with pytest.raises(ConfigError, match="unknown keys"):
+        extra_banks([{"pose_prior": {"name": "synthetic"}, "views": 3}], {}, {}, BankSpec(), False)
