@@ -32,6 +32,7 @@ from ..errors import ConfigError
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_quat, orthonormalise, quat_mul, quat_z_to
 from ..registry import build_from_cfg
 from ..utils.config import plain_dict
+from ..utils.images import background_color
 from .styleunet import StyleUNet
 from .uv_layout import UVLayout, build_uv_layout
 
@@ -117,7 +118,7 @@ class AGAMAvatar(nn.Module):
                              persistent=False)
         self.register_buffer("quat_rest", self._rest_normal_quats(), persistent=False)
         self.register_buffer("color_logit0", self._initial_colors(init_texture, init_color), persistent=False)
-        self.background = [float(x) for x in background]
+        self.background = list(background_color(background))
         self.splatter = build_from_cfg("splatter", plain_dict(splatter) or {"name": "gaussians"})
         if int(supersample) < 1:
             raise ConfigError(f"avatar.supersample must be an integer >= 1, got {supersample}")

@@ -11,6 +11,7 @@ import torch
 
 from ..errors import ConfigError
 from ..registry import build_from_cfg
+from ..utils.images import background_color
 from ..utils.output_folders import FolderLock
 from .loader import CaptureSequence
 from .preview import write_preview
@@ -36,9 +37,7 @@ def run_capture(cfg: dict, out: os.PathLike, on_frame: Optional[Callable[[int], 
     T = cfg.get("num_frames", 0)
     if isinstance(T, bool) or not isinstance(T, int) or T <= 0:
         raise ConfigError(f"num_frames must be > 0 (an integer), got {cfg.get('num_frames')!r}")
-    bg = [float(x) for x in cfg.get("background", [0.86, 0.86, 0.87])]
-    if len(bg) != 3 or not all(0.0 <= x <= 1.0 for x in bg):
-        raise ConfigError(f"background must be 3 numbers in [0, 1], got {cfg.get('background')}")
+    bg = list(background_color(cfg.get("background", [0.86, 0.86, 0.87])))
     ensure_writable_dir(out)  # fail before the expensive set-up
     # one capture at a time writes ``out`` (its temp-file sweep would remove a live run's files)
     with FolderLock(out, "moremouse-capture", "capture output folder"):
