@@ -200,6 +200,7 @@ def test_preview_of_a_corrupt_image_is_one_error_line(tmp_path, base):
 
 
 # -- the run -------------------------------------------------------------------------------------------
+@pytest.mark.slow  # three reconstructions, ~3 s
 def test_reconstruct_reports_every_frame_and_a_failed_one_does_not_stop_the_rest(tmp_path, base, cache):
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -12,12 +12,8 @@ Needs ``playwright`` (PyPI; its own browser download is not used) and a Chromium
 from __future__ import annotations
 
 import os
-import queue
 import re
-import shutil
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -30,13 +26,7 @@ pytestmark = pytest.mark.slow
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 pytest.importorskip("gradio", reason="gradio is not installed (pip install 'moremouse[app]')")
 
-
-def chromium_binary():
-    for cand in (os.environ.get("MOREMOUSE_CHROMIUM"), shutil.which("chromium"), shutil.which("chromium-browser"),
-                 shutil.which("google-chrome")):
-        if cand and Path(cand).is_file():
-            return cand
-    return None
+from moremouse.app.screenshot import CHROMIUM_ARGS, chromium_binary, held_out_render, save_rgb, start_app  # noqa: E402
 
 
 CHROMIUM = chromium_binary()
@@ -45,8 +35,6 @@ if CHROMIUM is None:
 
 #: small reconstruct settings: the whole module stays well under three minutes on two cores
 SETTINGS = ["mesh.resolution=64", "views.resolution=128", "turntable=false"]
-#: software WebGL (no GPU on the test machines)
-CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
 #: the closing status line of a run (after the progress timer is gone)
 RUN_END = r"^(Error: )?(Done|Stopped): "
 
@@ -56,34 +44,11 @@ def app(tmp_path_factory):
     """The app's console entry in a subprocess on a free port: (url, process, work folder)."""
     tmp = tmp_path_factory.mktemp("app")
     work = tmp / "work"
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", GRADIO_TEMP_DIR=str(tmp / "gradio"),
-               PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "moremouse.app", "--port", "0", "--out", str(work)]
-    for s in SETTINGS:
-        cmd += ["--set", s]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    lines: "queue.Queue[str]" = queue.Queue()
-    log: list = []
-
-    def pump():
-        for line in proc.stdout:
-            log.append(line)
-            lines.put(line)
-
-    threading.Thread(target=pump, daemon=True).start()
-    url, t0 = None, time.time()
-    while url is None and time.time() - t0 < 120:
-        try:
-            line = lines.get(timeout=1)
-        except queue.Empty:
-            if proc.poll() is not None:
-                break
-            continue
-        m = re.search(r"serving on (http://127\.0\.0\.1:\d+/)", line)
-        url = m.group(1) if m else None
-    if url is None:
-        proc.kill()
-        pytest.fail("moremouse-app did not print its address:\n" + "".join(log)[-3000:])
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", GRADIO_TEMP_DIR=str(tmp / "gradio"))
+    try:
+        proc, url, _ = start_app(work, SETTINGS, env=env)
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
     yield url, proc, work
     proc.terminate()
     try:
@@ -100,36 +65,10 @@ def browser():
         b.close()
 
 
-def held_out_render(cache: Path) -> np.ndarray:
-    """View 0 of the first held-out scene of the embedded default's dense-view set (``experiment=full``),
-    rendered alone by the data set's own generator (the same pixels as that scene's stored view, without
-    generating the whole set; the body's embedding is shared with the other tests through ``cache``)."""
-    from unittest import mock
-
-    from hydra import compose, initialize_config_dir
-
-    from moremouse.configs import register_resolvers
-    from moremouse.data.generate import DenseViewGenerator
-    from moremouse.utils.config import plain_dict
-
-    register_resolvers()
-    configs = Path(__file__).resolve().parents[1] / "src" / "moremouse" / "configs"
-    with mock.patch.dict(os.environ, {"MOREMOUSE_CACHE": str(cache)}):
-        with initialize_config_dir(str(configs), version_base=None):
-            cfg = compose("train", overrides=["experiment=full", f"paths.cache_dir={cache}"])
-        gen = DenseViewGenerator(plain_dict(cfg.data)["generation"], cfg.body, cfg.pose_prior, root=cache / "unused",
-                                 device="cpu")
-        spec = next(s for split, _, specs in gen.table if split == "eval" for s in specs)
-        return gen.render(spec)["views"]["rgb"][0]
-
-
 @pytest.fixture(scope="module")
 def synthetic_photo(shared_cache, tmp_path_factory):
     """A held-out synthetic render (never seen in training) as a PNG."""
-    path = tmp_path_factory.mktemp("synthetic") / "synthetic_mouse.png"
-    rgb = held_out_render(Path(shared_cache))
-    Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
-    return path
+    return save_rgb(held_out_render(Path(shared_cache)), tmp_path_factory.mktemp("synthetic") / "synthetic_mouse.png")
 
 
 @pytest.fixture

@@ -55,6 +55,8 @@ def build(cb: AppCallbacks) -> gr.Blocks:
             with gr.Column(scale=2, min_width=320):
                 files = gr.File(label="Photo, frames (several files or a .zip) or a video", file_count="multiple",
                                 elem_id="input-files")
+                preview = gr.Image(label="Mask preview (click two corners to draw a box)", interactive=False,
+                                   type="numpy", format="png", height=280, elem_id="preview")
                 ckpt = gr.Dropdown(cb.checkpoints, value=cb.checkpoints[0], allow_custom_value=True,
                                    label="Checkpoint (or type the path of a moremouse-train checkpoint)",
                                    elem_id="ckpt")
@@ -84,8 +86,6 @@ def build(cb: AppCallbacks) -> gr.Blocks:
                     stop_btn = gr.Button("Stop", elem_id="stop-btn")
                 status = gr.Markdown("Upload a photo, several frames, a .zip of frames or a video.",
                                      elem_id="status")
-                preview = gr.Image(label="Mask preview (click two corners to draw a box)", interactive=False,
-                                   type="numpy", format="png", elem_id="preview")
             with gr.Column(scale=3, min_width=420):
                 with gr.Tab("3D"):
                     colour = gr.Radio(COLOURS, value="RGB", label="Colour", elem_id="colour")
