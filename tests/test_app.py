@@ -436,3 +436,35 @@ def test_the_page_builds_with_its_element_ids(tmp_path, base):
     ids = {b.elem_id for b in demo.blocks.values() if getattr(b, "elem_id", None)}
     assert {"input-files", "mask-choice", "box", "preview", "run-btn", "status", "viewer", "colour", "frame-slider",
             "downloads", "run-downloads", "sheet", "frames-table", "trajectories"} <= ids
+
+
+@pytest.mark.slow  # a 4-frame video through the whole run, ~6 s
+def test_callbacks_video_frames_slider_and_trajectories(tmp_path, base, cache):
+    """A video: every frame reconstructed (median background masks), the frame views move with the
+    slider, and the run's keypoint trajectories have one row per frame when it wrote keypoints.csv."""
+    import imageio.v3 as iio
+
+    frames = []
+    for i in range(4):  # a dark blob walking across a fixed light floor
+        rgb = np.full((96, 128, 3), 228, np.uint8)
+        yy, xx = np.mgrid[:96, :128]
+        rgb[((xx - 40 - 14 * i) / 22.0) ** 2 + ((yy - 55) / 11.0) ** 2 < 1] = (36, 32, 32)
+        frames.append(rgb)
+    video = tmp_path / "walk.mp4"
+    iio.imwrite(video, np.stack(frames), fps=5, codec="libx264", macro_block_size=16)
+    cb = AppCallbacks(tmp_path / "work", base, cache=cache)
+    state, img, status = cb.upload([str(video)], {}, *_ui_args())
+    assert state["kind"] == "video" and "median_background" in status, status
+    ups = list(cb.run(state, *_ui_args()))
+    last = ups[-1]
+    assert last.status.startswith("Done: 4 reconstructed"), last.status
+    assert last.frames == [f"frame_{i:06d}" for i in range(4)]
+    assert [u.progress[0] for u in ups[1:5]] == [1, 2, 3, 4]  # the total: the container's frame count, if it has one
+    assert {u.progress[1] for u in ups[1:5]} <= {4, None}
+    views = [cb.frame_view(state, i, "RGB") for i in range(4)]
+    assert [v.name for v in views] == last.frames and len({v.model for v in views}) == 4
+    assert cb.frame_view(state, 99, "RGB").name == "frame_000003"  # clipped to the last frame
+    if (Path(state["out"]) / "keypoints.csv").is_file():
+        assert last.tracks["frames"] == last.frames and all(len(v) == 4 for v in last.tracks["tracks"].values())
+        table, names, picked, note = cb.trajectories(last.tracks, "u", None)
+        assert len(table) == 4 * len(picked) and "pixels" in note
