@@ -11,6 +11,7 @@ defaults:
 
 task_name: train_pose
 out: null                    # null = the Hydra run dir
+ckpt_path: null              # score this estimator instead of training one (a pose_estimator.pt, or `released`)
 progress: true
 estimator:                   # registry kind pose_estimator (moremouse-list pose_estimator)
   name: cnn
