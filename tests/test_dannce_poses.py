@@ -54,15 +54,21 @@ def fake_assets(tmp_path_factory, truth):
     return root
 
 
+#: a short fit for the pose-source tests (~1 s instead of ~6 s on 2 loaded cores; keypoints within 2.7 mm of
+#: the known Ψ, measured): the default fit's accuracy is test_fit_recovers_known_poses_with_missing_keypoints'
+QUICK_FIT = {"iterations": [30, 60, 200], "data_prior_iterations": 100}
+
+
 @pytest.fixture(scope="module")
 def fake_prior(fake_assets, procedural, tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MOREMOUSE_CACHE", str(cache))
-        prior = build("pose_prior", "dannce", body=procedural, assets=str(fake_assets))
+        prior = build("pose_prior", "dannce", body=procedural, fit=QUICK_FIT, assets=str(fake_assets))
     return prior, cache
 
 
+@pytest.mark.slow  # the default fit, ~6.6 s on 2 loaded cores
 def test_fit_recovers_known_poses_with_missing_keypoints(procedural, truth):
     p_true, kp_true, labels = truth
     params, rep = fit_body_to_keypoints(procedural, labels)
@@ -182,7 +188,7 @@ def test_pose_source_reads_its_cache(fake_prior, fake_assets, procedural, capsys
     assert len(files) == 2 and files[0].startswith("dannce_ProceduralMouse-") and files[1].endswith(".npz")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MOREMOUSE_CACHE", str(cache))
-        again = build("pose_prior", "dannce", body=procedural, assets=str(fake_assets))
+        again = build("pose_prior", "dannce", body=procedural, fit=QUICK_FIT, assets=str(fake_assets))
     assert "fitting" not in capsys.readouterr().err
     assert torch.equal(again.params.theta, prior.params.theta)
     assert "| **all** |" in format_report(again.report)
@@ -237,6 +243,7 @@ def test_real_labels_floor_rearing_and_splits(real_labels):
     assert counts == {"train": 40, "val": 26, "test": 15}
 
 
+@pytest.mark.slow  # a full fit of the 81 real frames: ~14 s (procedural), ~41 s (MAMMAL) on 2 loaded cores
 @pytest.mark.assets(LABELS)
 @pytest.mark.parametrize("body_cfg, median_mm, p90_mm", [
     pytest.param({"name": "procedural"}, 3.0, 7.0, id="procedural"),  # measured 2.27 / 5.00 (docs/real_poses.md)

@@ -46,6 +46,7 @@ from torch import Tensor
 from ..errors import ConfigError, InputError
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .base import PoseParams
+from .fit_mesh import run_lbfgs, theta_nearest_rest
 from .lbs import forward_kinematics, skin_vertices, tree_levels
 
 
@@ -236,29 +237,6 @@ def _umeyama_batch(src: np.ndarray, dst: np.ndarray, vis: np.ndarray):
     return np.stack(Rs), np.stack(ts), np.array(ss)
 
 
-def _lbfgs(params: List[Tensor], closure, max_iter: int, history: int) -> Tuple[int, int]:
-    if max_iter <= 0 or not params:
-        return 0, 0
-    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max_iter, max_eval=int(max_iter * 1.5) + 10,
-                            history_size=history, line_search_fn="strong_wolfe", tolerance_grad=1e-9,
-                            tolerance_change=1e-12)
-
-    def step():
-        opt.zero_grad()
-        loss = closure()
-        loss.backward()
-        return loss
-
-    opt.step(step)
-    st = opt.state[opt.param_groups[0]["params"][0]]
-    return int(st.get("n_iter", 0)), int(st.get("func_evals", 0))
-
-
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    """(...,3,3) rotation matrices -> (...,3) axis-angle (float64, angle in [0, π])."""
-    return matrix_to_axis_angle(torch.as_tensor(np.asarray(R), dtype=torch.float64)).numpy()
-
-
 def heading_only_global(model: KeypointModel, delta: Tensor, R: Tensor, t: Tensor, log_s: Tensor):
     """Re-split the orientation so that Ψ_g keeps only the heading (a rotation about world z).
 
@@ -279,7 +257,7 @@ def heading_only_global(model: KeypointModel, delta: Tensor, R: Tensor, t: Tenso
         raise ValueError("heading_only_global needs a body with one root joint")
     r = int(roots[0])
     delta = delta.clone()
-    delta[:, r] = torch.as_tensor(_rotvec(E.cpu().numpy()), dtype=delta.dtype, device=delta.device)
+    delta[:, r] = matrix_to_axis_angle(E.double()).to(dtype=delta.dtype, device=delta.device)
     o = model.rest_offsets[r]  # the root's rest position (its offset from the origin)
     s = torch.exp(log_s)
     t_new = t + s * ((R - Rz) @ o)
@@ -390,7 +368,8 @@ class _Problem:
             t0 = time.perf_counter()
             for p in params:
                 p.requires_grad_(True)
-            its, evals = _lbfgs(params, lambda: self.objective(mask, bones, sigma), n_iter, self.opts.history)
+            its, evals = run_lbfgs(params, lambda: self.objective(mask, bones, sigma), n_iter, self.opts.history,
+                                   tolerance_grad=1e-9, tolerance_change=1e-12)
             for p in params:
                 p.requires_grad_(False)
             with torch.no_grad():
@@ -421,12 +400,7 @@ def residual_table(residuals: np.ndarray, names) -> Dict:
 
 def _theta_from_delta(model: KeypointModel, delta: Tensor) -> np.ndarray:
     """(B,J,3) canonical deltas -> θ (rotation vectors of the local rotations), the spelling nearest rest θ."""
-    theta = _rotvec(model.local_rotations(delta).cpu().numpy())
-    rest = model.body.rest_theta.detach().double().cpu().numpy()[None]
-    ang = np.linalg.norm(theta, axis=-1, keepdims=True)
-    alt = theta - 2 * np.pi * theta / np.maximum(ang, 1e-12)
-    pick = (np.linalg.norm(alt - rest, axis=-1) < np.linalg.norm(theta - rest, axis=-1)) & (ang[..., 0] > 1e-6)
-    return np.where(pick[..., None], alt, theta)
+    return theta_nearest_rest(model.local_rotations(delta), model.body.rest_theta).numpy()
 
 
 def fit_body_to_keypoints(body, keypoints, *, options=None, progress=None) -> Tuple[PoseParams, Dict]:
@@ -463,7 +437,7 @@ def fit_body_to_keypoints(body, keypoints, *, options=None, progress=None) -> Tu
         dtype = body.rest_vertices.dtype
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
         params = PoseParams(theta=as_t(theta), bone_lengths=as_t(prob.expand(prob.bones).cpu().numpy()),
-                            rotation=as_t(_rotvec(Rz.cpu().numpy())), translation=as_t(t.cpu().numpy()),
+                            rotation=as_t(matrix_to_axis_angle(Rz.double().cpu())), translation=as_t(t.cpu().numpy()),
                             scale=as_t(torch.exp(prob.expand(prob.log_s)).cpu().numpy()))
         out = body(params.to(device=body.rest_vertices.device))
         kp = out.keypoints.double().cpu().numpy()

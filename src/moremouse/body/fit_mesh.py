@@ -212,13 +212,16 @@ def _init_global(fitter: _Fitter, target: Tensor, trunk: List[int], init: Option
             p.bone_lengths[0].clone())
 
 
-def _lbfgs(params: List[Tensor], closure, max_iter: int, history: int) -> Tuple[int, int]:
-    """Run L-BFGS for up to ``max_iter`` iterations; (iterations, function evaluations)."""
-    if max_iter <= 0:
+def run_lbfgs(params: List[Tensor], closure, max_iter: int, history: int, *, tolerance_grad: float = 1e-10,
+              tolerance_change: float = 1e-14) -> Tuple[int, int]:
+    """Minimise ``closure()`` over ``params`` with L-BFGS (strong-Wolfe line search) for up to
+    ``max_iter`` iterations; (iterations, function evaluations), (0, 0) when there is nothing to do.
+    Shared by the mesh fit and the keypoint fit (:mod:`~moremouse.body.fit_keypoints`)."""
+    if max_iter <= 0 or not params:
         return 0, 0
     opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max_iter, max_eval=int(max_iter * 1.5) + 10,
-                            history_size=history, line_search_fn="strong_wolfe", tolerance_grad=1e-10,
-                            tolerance_change=1e-14)
+                            history_size=history, line_search_fn="strong_wolfe", tolerance_grad=tolerance_grad,
+                            tolerance_change=tolerance_change)
 
     def step():
         opt.zero_grad()
@@ -229,6 +232,14 @@ def _lbfgs(params: List[Tensor], closure, max_iter: int, history: int) -> Tuple[
     opt.step(step)
     st = opt.state[opt.param_groups[0]["params"][0]]
     return int(st.get("n_iter", 0)), int(st.get("func_evals", 0))
+
+
+def theta_nearest_rest(local_rotations: Tensor, rest_theta: Tensor) -> Tensor:
+    """(...,J,3,3) local rotations -> (...,J,3) θ (float64, CPU): their rotation vectors, each in the
+    spelling nearest the body's (J,3) rest θ (a rotation vector near π has two; as the pose prior does).
+    Shared by the mesh fit and the keypoint fit."""
+    theta = matrix_to_axis_angle(local_rotations.detach().double().cpu())
+    return nearest_axis_angle(theta, rest_theta.detach().double().cpu())
 
 
 class _Problem:
@@ -282,7 +293,7 @@ class _Problem:
             t0 = time.perf_counter()
             for p in params:
                 p.requires_grad_(True)
-            its, evals = _lbfgs(params, lambda: self.objective(mask, idx, bones), n_iter, self.opts.history)
+            its, evals = run_lbfgs(params, lambda: self.objective(mask, idx, bones), n_iter, self.opts.history)
             for p in params:
                 p.requires_grad_(False)
             with torch.no_grad():
@@ -377,13 +388,12 @@ def _residuals(v: Tensor, target: Tensor) -> Dict[str, float]:
 
 def _to_pose_params(fitter: _Fitter, delta, bones, R_glob, t, log_s, dtype) -> PoseParams:
     """Canonical deltas and the global similarity -> PoseParams (θ = rotvec of the local rotations)."""
-    theta = matrix_to_axis_angle(fitter.local_rotations(delta).double().cpu())
-    # a rotation vector near π has two spellings: keep the one nearest the rest θ (as the pose prior does)
-    theta = nearest_axis_angle(theta, fitter.body.rest_theta.detach().double().cpu())
+    theta = theta_nearest_rest(fitter.local_rotations(delta), fitter.body.rest_theta)
     as_t = lambda x: torch.as_tensor(np.asarray(x), dtype=dtype)[None]  # noqa: E731
     return PoseParams(theta=as_t(theta), bone_lengths=as_t(bones.cpu().numpy()),
                       rotation=as_t(matrix_to_axis_angle(R_glob.double().cpu())), translation=as_t(t.cpu().numpy()),
                       scale=as_t([math.exp(float(log_s))]))
 
 
-__all__ = ["MeshFitOptions", "fit_body_to_mesh", "fit_body_to_meshes", "target_for_body", "trunk_joints", "umeyama"]
+__all__ = ["MeshFitOptions", "fit_body_to_mesh", "fit_body_to_meshes", "run_lbfgs", "target_for_body",
+           "theta_nearest_rest", "trunk_joints", "umeyama"]

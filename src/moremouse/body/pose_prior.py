@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError
+from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, nearest_axis_angle
 from ..registry import register
 from .base import PoseParams, apply_global
 from .pose_behaviours import BEHAVIOURS, behaviour_deltas, behaviour_weights, body_pitch, joint_limits, smooth_noise
@@ -101,36 +102,32 @@ class SyntheticPosePrior:
         return dict(weights=W, deltas=D, heading=heading, xy=xy, speed=speed, pitch=pitch)
 
     def deltas_to_theta(self, D: np.ndarray) -> np.ndarray:
-        """(T,J,3) canonical deltas -> (T,J,3) model θ: R_local = Pᵀ·exp(δ)·P·R_rest, P = parent rest frame."""
-        from scipy.spatial.transform import Rotation  # scipy imports lazily: registry load stays fast
+        """(T,J,3) canonical deltas -> (T,J,3) model θ: R_local = Pᵀ·exp(δ)·P·R_rest, P = parent rest frame.
 
-        T, J = D.shape[:2]
-        Dm = Rotation.from_rotvec(D.reshape(-1, 3)).as_matrix().reshape(T, J, 3, 3)
-        Rl = np.matmul(np.matmul(self._P.transpose(0, 2, 1)[None], Dm), (self._P @ self._rest_rot)[None])
-        th = Rotation.from_matrix(Rl.reshape(-1, 3, 3)).as_rotvec().reshape(T, J, 3)
-        # rotation vectors near π have two spellings: keep the one nearest the rest θ (continuity)
-        ang = np.linalg.norm(th, axis=-1, keepdims=True)
-        alt = th - 2 * np.pi * th / np.maximum(ang, 1e-12)
-        pick = (np.linalg.norm(alt - self._rest_theta, axis=-1) < np.linalg.norm(th - self._rest_theta, axis=-1))
-        return np.where(pick[..., None] & (ang > 1e-6), alt, th)
+        Rotation vectors near π have two spellings: θ is the one nearest the rest θ (continuity)."""
+        Dm = axis_angle_to_matrix(torch.as_tensor(np.asarray(D), dtype=torch.float64))
+        P = torch.as_tensor(self._P, dtype=torch.float64)
+        Rl = P.transpose(-1, -2) @ Dm @ (P @ torch.as_tensor(self._rest_rot, dtype=torch.float64))
+        rest = torch.as_tensor(self._rest_theta, dtype=torch.float64)
+        return nearest_axis_angle(matrix_to_axis_angle(Rl), rest).numpy()
 
     def sample_sequence(self, num_frames: int) -> PoseParams:
         """T frames of Ψ (float32): θ (T,J,3), bones zero, yaw-only r, t inside the arena, s = 1."""
-        from scipy.spatial.transform import Rotation
-
         c = self.sample_controls(num_frames)
         T = int(num_frames)
         ref = self.body.rest_vertices
         theta = torch.as_tensor(self.deltas_to_theta(c["deltas"]), dtype=ref.dtype)
         # Ψ_g: R = R_z(heading) · R_x(-pitch); the pitch pivots about the hip point h
-        Rp = Rotation.from_rotvec(np.stack([-c["pitch"], np.zeros(T), np.zeros(T)], 1))
-        Ry = Rotation.from_rotvec(np.stack([np.zeros(T), np.zeros(T), c["heading"]], 1))
-        Rg = Ry * Rp
+        zero = np.zeros(T)
+        Rp = axis_angle_to_matrix(torch.as_tensor(np.stack([-c["pitch"], zero, zero], 1), dtype=torch.float64))
+        Ry = axis_angle_to_matrix(torch.as_tensor(np.stack([zero, zero, c["heading"]], 1), dtype=torch.float64))
+        Rg = Ry @ Rp
+        pivot = torch.as_tensor(self._pivot, dtype=torch.float64)
         trans = np.zeros((T, 3))
         trans[:, :2] = c["xy"]
-        trans += Ry.apply(self._pivot - Rp.apply(self._pivot))
+        trans += (Ry @ (pivot - Rp @ pivot)[..., None])[..., 0].numpy()
         params = PoseParams(theta=theta, bone_lengths=torch.zeros(T, self.body.num_bone_params, dtype=ref.dtype),
-                            rotation=torch.as_tensor(Rg.as_rotvec(), dtype=ref.dtype),
+                            rotation=matrix_to_axis_angle(Rg).to(ref.dtype),
                             translation=torch.as_tensor(trans, dtype=ref.dtype), scale=torch.ones(T, 1, dtype=ref.dtype))
         # floor contact: lift each frame so its lowest joint sits as high as the rest pose's lowest
         with torch.no_grad():
