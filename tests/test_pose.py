@@ -180,6 +180,11 @@ def test_calibrated_floor_placement_uses_the_estimated_viewpoint():
     assert abs(float(s2[2]) - 30.0) < 1e-3 and i2["placement"] == "height"
     s3, M3, _ = calibrated_placement(cam, centroid, None)
     assert M3 is None and abs(float(s3[2]) - 30.0) < 1e-3
+    # a posture whose centre would sit above where the (downward) ray starts: fall back to the height
+    tall = FramePose(R=R_est, theta=torch.zeros(1, 3), bone_lengths=torch.zeros(0), keypoints=verts[:22],
+                     vertices=verts * 8.0, faces=torch.zeros(0, 3, dtype=torch.long), direction_confidence=1.0)
+    s4, _, i4 = calibrated_placement(cam, centroid, tall, "floor", 30.0)
+    assert i4["placement"].startswith("height (floor height unreachable)") and abs(float(s4[2]) - 30.0) < 1e-3
 
 
 def test_pose_scores_are_zero_for_the_truth_and_grow_with_errors():

@@ -141,7 +141,8 @@ def calibrated_placement(cam: Cameras, centroid: Tensor, pose: Optional[Any], pl
     With a ``pose`` (:class:`moremouse.pose.infer.FramePose`) the animal's frame is turned so that the
     camera's orientation in it is the estimated viewpoint: ``M = R_estᵀ R_cam`` (world -> animal); with
     ``placement`` ``floor`` its centre lies on the centroid ray at the height where the posed body's
-    lowest point touches z = 0, with ``height`` at ``subject_height_mm``. Without a pose the rig's
+    lowest point touches z = 0 (``subject_height_mm`` when the ray never reaches that height in front
+    of the camera; the record says so), with ``height`` at ``subject_height_mm``. Without a pose the rig's
     axes are kept (M None) at ``subject_height_mm``. Returns (centre (3,) mm, M (3,3) or None, record)."""
     origin, ray = _centroid_ray(cam, centroid)
     if abs(float(ray[2])) < 1e-9:
@@ -157,6 +158,10 @@ def calibrated_placement(cam: Cameras, centroid: Tensor, pose: Optional[Any], pl
             info["placement"] = "floor"
         info["animal_to_world"] = M.T.tolist()
     s = (height - float(origin[2])) / float(ray[2])
+    if s <= 0 and info["placement"] == "floor":   # the estimated posture puts the centre above/behind the ray
+        info.update(placement="height (floor height unreachable)", floor_height_mm=height)
+        height = float(subject_height_mm)
+        s = (height - float(origin[2])) / float(ray[2])
     if s <= 0:
         raise InputError(f"camera {name!r}: the mask centroid's ray does not reach z = {height:.1f} mm "
                          "in front of the camera")
