@@ -1,4 +1,4 @@
-# moremouse-eval-real: a checkpoint on the six real views of markerless_mouse_1 frame 0 (README "Real frame").
+# moremouse-eval-real: a checkpoint on the six real views of markerless_mouse_1 frame 0 (docs/evaluation.md).
 defaults:
   - _self_
   - paths: default

@@ -8,7 +8,7 @@ features found along it and adds a linear map of them to the cell's learned quer
 with ``project_skip``, to the output triplane). The transformer still cross-attends to every
 token; the lift only removes the need to learn where to look.
 
-Why (measured, see README): the tiny LRM trained from random init on the CPU learned one mean
+Why (measured, see docs/results.md): the tiny LRM trained from random init on the CPU learned one mean
 mouse and an input-independent triplane — its learned queries converged to a constant and its
 cross-attention carried almost no image information. ``model=paper`` keeps the paper's
 architecture (``lift: none``). In the ``world`` frame the lift makes the network depend on the

@@ -37,8 +37,8 @@ renderer:
   normals: false
   checkpoint: true
   occupancy: true      # not in the paper, speed only: renders without grad skip the empty cells of a
-                       # per-render density grid and stop rays at transmittance 1e-4 (image within ~85 dB
-                       # of the dense render, README); false = the dense renderer
+                       # per-render density grid and stop rays at transmittance 1e-4 (agreement with the dense
+                       # render: docs/benchmarks.md); false = the dense renderer
 # training hints: validation renders whole target views at 128²; each training step renders one
 # random 64² patch of every 800² target on a stride-6 grid (4096 rays spanning 379 px, about the
 # mouse: a 128²-like crop) so the LPIPS term sees images. The paper does not say how rays are drawn.

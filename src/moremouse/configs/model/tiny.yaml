@@ -41,8 +41,8 @@ renderer:
   normals: false
   checkpoint: false
   occupancy: true      # not in the paper, speed only: renders without grad skip the empty cells of a
-                       # per-render density grid and stop rays at transmittance 1e-4 (image within ~85 dB
-                       # of the dense render, README); false = the dense renderer
+                       # per-render density grid and stop rays at transmittance 1e-4 (agreement with the dense
+                       # render: docs/benchmarks.md); false = the dense renderer
 # training hints for the system: validate on whole target views at 64^2; train on one 32x32 patch
 # of pixels 2 apart per 128^2 target view (1024 rays spanning 63 px, about the mouse), so image-space
 # terms (SSIM, LPIPS) apply. rays_per_view: N (with patch_size: null) draws N scattered pixels instead.
@@ -62,5 +62,5 @@ input_camera: none
 # project_skip / project_pixels = also added to the output planes (from patches / a pixel conv map);
 # pixel_aligned = project + every field query gets the pixel features at its projection and its
 # position. CPU deviation: pixel_aligned (with frame world the network is given the input camera's
-# pose in the scene frame, which the paper's network infers from the image). Measurements: README
+# pose in the scene frame, which the paper's network infers from the image). Measurements: docs/results.md
 lift: pixel_aligned

@@ -10,8 +10,8 @@ model:
     export_resolution: 96      # default cells per axis of exported meshes
     grid_bound: 0.6            # half-size of the grid cube: the stage-1 density > level stays within |y| < 0.46
     sdf_source: density        # s = stage-1 density head + sdf_bias: stage 2 starts at the stage-1 level set
-    sdf_bias: -3.0             # ours (paper -4.0): level raw density 3, σ = e² ≈ 7.4; the first DMTet render
-                               # overlaps the NeRF render better (measurements: README)
+    sdf_bias: -3.0             # ours (paper -4.0): stage 2 starts at the stage-1 raw density 3 (σ = e² ≈ 7.4)
+                               # level set (why: docs/results.md, two stages)
     deformation_fraction: 0.45 # largest vertex offset, fraction of a cell
     background: ${model.renderer.background}
     soft_sigma: 0.5            # soft-silhouette width (pixels): how silhouette gradients reach the surface
