@@ -31,7 +31,7 @@ bank:                        # the training renders (moremouse.pose.bank.BankSpe
 extra_sources: []            # further pose sources rendered into the bank (their training thirds), e.g. the real
                              # DANNCE poses with rearing: [{pose_prior: {name: dannce}, max_frames: 40, views_per_frame: 64}]
 train:                       # moremouse.pose.train.PoseTrainConfig
-  steps: 2000
+  steps: 4000               # the released estimator's setting
   batch_size: 32
   lr: 0.002
   weight_decay: 0.0001

@@ -32,8 +32,8 @@ class PoseTrainConfig:
     """``steps`` of ``batch_size``; AdamW ``lr`` with cosine decay; loss weights ``w_*``;
     augmentation ``roll_deg`` (uniform ±) and ``color_gain`` (± per channel), ``gamma`` (±)."""
 
-    steps: int = 3000
-    batch_size: int = 64
+    steps: int = 4000
+    batch_size: int = 32
     lr: float = 2e-3
     weight_decay: float = 1e-4
     w_direction: float = 1.0
@@ -44,7 +44,7 @@ class PoseTrainConfig:
     color_gain: float = 0.3
     gamma: float = 0.3
     seed: int = 0
-    log_every: int = 100
+    log_every: int = 250
 
 
 def bank_tensors(bank: Dict[str, np.ndarray]) -> Dict[str, Tensor]:
