@@ -203,11 +203,12 @@ def input_camera(cfg: CameraConfig, size_hw: Sequence[int], centroid: Tensor, ex
         info = {"mode": "calibration", "calibration": str(cfg.calibration), "view": cfg.view, **info}
     else:
         if use is not None:
+            from ..pose.viewpoint import azimuth_elevation
+
             R = use.R.float()[None]
             t = torch.tensor([[0.0, 0.0, cfg.radius]])
-            d = -R[0, 2]
-            info = {"mode": "sphere", "elevation_deg": math.degrees(math.asin(max(-1.0, min(1.0, float(d[2]))))),
-                    "azimuth_deg": math.degrees(math.atan2(float(d[1]), float(d[0]))), "radius": cfg.radius,
+            az, el = azimuth_elevation(-R[:, 2])     # the camera centre's direction
+            info = {"mode": "sphere", "elevation_deg": float(el[0]), "azimuth_deg": float(az[0]), "radius": cfg.radius,
                     "focal": cfg.focal}
         else:
             R, t = _sphere_pose(cfg)
