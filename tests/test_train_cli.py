@@ -77,7 +77,7 @@ def test_outputs(smoke_run):
     assert all(isinstance(v, bool) for v in summary["input_blind"].values())
     assert {"real_minus_control", "psnr", "iou"} <= set(summary["input_controls"]["blank"])
     views = {r["method"] for r in csv.DictReader(open(run / "eval" / "per_view.csv"))}
-    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_nerf",
+    assert views == {"moremouse", "moremouse@blank", "moremouse@shuffled", "moremouse_given_camera", "moremouse_nerf",
                      "template", "mean_target", "retrieval", "retrieval@blank", "retrieval@shuffled",
                      "retrieval_oracle"}
     # retrieval gets its controls too; it reads the mask only, which the blank control keeps
