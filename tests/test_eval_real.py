@@ -210,6 +210,17 @@ def test_tiny_network_in_both_frames(real_root, tmp_path, frame):
     assert cross.shape == (6, 6) and np.allclose(np.diag(cross), 1) and ((cross >= 0) & (cross <= 1)).all()
     md = (tmp_path / "out" / "real_frame.md").read_text()
     assert md.count("(Camera") == 6 and "| mean |" in md
+    # world-frame models are also placed by the pose estimate (issue #20 §6), beside the fit-placement oracle
+    est = saved.get("estimated_placement")
+    if frame == "world":
+        assert len(est["views"]) == 6 and "Placed by the pose estimate" in md
+        for k, v in enumerate(est["views"]):
+            assert 0 <= v["viewpoint_error_deg"] <= 180 and len(v["keypoint_error_mm"]["per_keypoint"]) == 22
+            assert np.isfinite(v["keypoint_error_mm"]["median"]) and v["reprojection_error_px"]["median"] >= 0
+            assert 0 <= v["iou_other_cams"] <= 1
+            assert v["oracle_iou_other_cams"] == pytest.approx(saved["views"][k]["iou_other_cams"]["mean"])
+    else:
+        assert est is None
     from PIL import Image
 
     w, h = Image.open(tmp_path / "out" / "real_frame.png").size
