@@ -13,7 +13,6 @@ One folder per capture, shared by synthetic renders and real recordings::
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence
@@ -21,6 +20,7 @@ from typing import Dict, Iterable, List, Optional, Sequence
 import numpy as np
 
 from ..utils.files import read_json as _read_json
+from ..utils.files import write_json  # noqa: F401  (re-exported: the capture writer writes capture.json)
 from ..utils.images import read_image_uint8, save_png
 from ..utils.paths import atomic_path
 
@@ -112,11 +112,6 @@ def write_npz(path: os.PathLike, arrays: Dict[str, np.ndarray]) -> None:
     with atomic_path(path, ".npz") as tmp:
         with open(tmp, "wb") as f:  # a file object stops numpy from renaming the temp file
             np.savez(f, **arrays)
-
-
-def write_json(path: os.PathLike, obj: dict) -> None:
-    with atomic_path(path, ".json") as tmp:
-        tmp.write_text(json.dumps(obj, indent=1))
 
 
 def touch_marker(path: os.PathLike, payload: str = "") -> None:

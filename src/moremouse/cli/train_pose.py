@@ -20,7 +20,8 @@ log = logging.getLogger("moremouse")
 def run(cfg: DictConfig) -> dict:
     from ..data.generate import resolve_generation
     from ..evaluation.pose_eval import PoseEvalConfig, evaluate_all, report_markdown
-    from ..pose.run import dataclass_from, run_pose_training, write_json
+    from ..pose.run import run_pose_training, write_json
+    from ..utils.config import dataclass_from
     from ..utils.config import plain_dict
 
     out = Path(cfg.get("out") or cfg.paths.output_dir)
@@ -47,7 +48,7 @@ def _loaded(path: str, gen, body, prior, cfg) -> dict:
     from ..errors import ConfigError
     from ..pose.bank import BankSpec, load_or_build_bank
     from ..pose.checkpoint import default_pose_checkpoint, load_pose_estimator
-    from ..pose.run import dataclass_from
+    from ..utils.config import dataclass_from
 
     est = load_pose_estimator(default_pose_checkpoint() if path == "released" else path)
     source = build_source(gen, body, prior, "cpu")

@@ -15,7 +15,7 @@ share its pose), :func:`moremouse.metrics.paired.paired_difference`.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, Mapping
 
 import time
 from dataclasses import dataclass

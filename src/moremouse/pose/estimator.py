@@ -16,11 +16,10 @@ so keypoints, mesh and surface correspondence are one consistent Ψ.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 from torch import Tensor
 
 from ..errors import InputError

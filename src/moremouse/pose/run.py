@@ -5,19 +5,17 @@ Held-out scoring against the references is :mod:`moremouse.evaluation.pose_eval`
 
 from __future__ import annotations
 
-import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List
 
 import numpy as np
-import torch
 
 from ..errors import ConfigError
-from ..utils.config import plain_dict
-from ..utils.paths import atomic_path
+from ..utils.config import dataclass_from, plain_dict
+from ..utils.files import write_json as _write_json
 from .bank import BankSpec, load_or_build_bank
 from .checkpoint import save_pose_checkpoint
 from .train import PoseTrainConfig, train_estimator
@@ -25,20 +23,9 @@ from .train import PoseTrainConfig, train_estimator
 log = logging.getLogger(__name__)
 
 
-def dataclass_from(cls, d: Any, where: str):
-    d = plain_dict(d) or {}
-    known = {f.name for f in fields(cls)}
-    if set(d) - known:
-        raise ConfigError(f"{where}: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
-    try:
-        return cls(**d)
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-
-
 def write_json(path: Path, obj: Any) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1, default=float))
+    """Reports (numpy scalars as floats), atomically."""
+    _write_json(path, obj, default=float)
 
 
 def concat_banks(banks: List[Dict[str, np.ndarray]]) -> Dict[str, np.ndarray]:
@@ -132,4 +119,4 @@ def run_pose_training(cfg: Dict[str, Any], generation: Dict[str, Any], body_cfg:
             "spec": spec, "center": center, "mm_to_unit": mm_to_unit}
 
 
-__all__ = ["run_pose_training", "write_json", "dataclass_from", "concat_banks", "extra_banks"]
+__all__ = ["run_pose_training", "write_json", "concat_banks", "extra_banks"]

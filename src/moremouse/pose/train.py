@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Dict, List, Optional
 
 import numpy as np
@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from .estimator import PoseEstimator, posed_body
-from .viewpoint import angle_between, roll_matrix, soft_labels, split_viewpoint, viewpoint_rotation
+from .viewpoint import angle_between, roll_matrix, soft_labels, split_viewpoint
 
 log = logging.getLogger(__name__)
 

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Dict, List, Optional
 
 from ..errors import ConfigError
+from ..utils.config import dataclass_from
 from .camera import CameraConfig
 from .mesh import MeshConfig
 from .views import ViewsConfig
@@ -40,19 +41,6 @@ class SegmenterConfig:
     image: str = "grabcut"  # default for one image or a folder of images
     video: str = "median_background"  # default for a video (one fixed camera)
     options: Dict[str, Any] = field(default_factory=dict)
-
-
-def _build(cls, d: Any, where: str):
-    from ..utils.config import plain_dict
-
-    d = plain_dict(d)
-    known = {f.name for f in fields(cls)}
-    if set(d) - known:
-        raise ConfigError(f"{where}: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
-    try:
-        return cls(**d)
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
 
 
 @dataclass
@@ -101,7 +89,7 @@ class ReconstructConfig:
                               f"moremouse-reconstruct; known: {', '.join(sorted(top))}")
         kw = {k: v for k, v in d.items() if k in top and k not in cls.NODES}
         for name, node_cls in cls.NODES.items():
-            kw[name] = _build(node_cls, d.get(name), name)
+            kw[name] = dataclass_from(node_cls, d.get(name), name)
         if kw.get("mask") is not None:
             kw["mask"] = str(kw["mask"])
         return cls(**kw)

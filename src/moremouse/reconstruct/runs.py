@@ -29,15 +29,15 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 from ..errors import RunDirError
 from ..utils.output_folders import LOCK_NAME
-from ..utils.paths import atomic_path
+from ..utils.files import write_json as _write_json
 
 RUN_FORMAT = "moremouse-reconstruct/1"
 FRAME_JSON = "frame.json"
 
 
 def write_json(path: Path, obj: Any) -> None:
-    with atomic_path(path, suffix=".json") as tmp:
-        tmp.write_text(json.dumps(obj, indent=1, default=str))
+    """A run file, atomically; values JSON lacks (paths) as strings."""
+    _write_json(path, obj, default=str)
 
 
 def network_fingerprint(net: Any, model_cfg: Any = None) -> str:

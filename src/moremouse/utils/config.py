@@ -14,4 +14,21 @@ def plain_dict(cfg: Any) -> Dict[str, Any]:
     return dict(cfg or {})
 
 
-__all__ = ["plain_dict"]
+def dataclass_from(cls: Any, d: Any, where: str) -> Any:
+    """The dataclass ``cls`` built from a config node ``d`` (None = defaults); an unknown key or a bad
+    argument is one :class:`~moremouse.errors.ConfigError` line naming ``where``."""
+    from dataclasses import fields
+
+    from ..errors import ConfigError
+
+    d = plain_dict(d)
+    known = {f.name for f in fields(cls)}
+    if set(d) - known:
+        raise ConfigError(f"{where}: unknown keys {sorted(set(d) - known)}; known {sorted(known)}")
+    try:
+        return cls(**d)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+__all__ = ["plain_dict", "dataclass_from"]

@@ -82,4 +82,12 @@ def read_yaml(path: os.PathLike, what: str = "YAML file") -> Any:
         raise InputError(f"{Path(path).expanduser()}: not valid YAML ({detail}; expected {what})") from exc
 
 
-__all__ = ["existing_file", "read_text", "parse_json", "read_json", "read_toml", "read_yaml"]
+def write_json(path: os.PathLike, obj: Any, default: Any = None) -> None:
+    """``obj`` as indented JSON at ``path``, written atomically (``default``: as :func:`json.dumps`)."""
+    from .paths import atomic_path
+
+    with atomic_path(path, ".json") as tmp:
+        tmp.write_text(json.dumps(obj, indent=1, default=default))
+
+
+__all__ = ["existing_file", "read_text", "parse_json", "read_json", "read_toml", "read_yaml", "write_json"]
